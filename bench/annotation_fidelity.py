@@ -2,13 +2,21 @@
 
     .venv/bin/python bench/annotation_fidelity.py [--quick]
 
-For every method (and γ for GHPR), on the committed sample (192×144, frames with truth) and on the dense
-scene (1280×720, 5 cm map; see _scenes.py), prints per frame averages of:
+For every method (and γ for GHPR), on the committed sample (192×144, the frames with truth) and on the
+dense scene (1280×720, 5 cm map; see _scenes.py), prints per frame averages of:
   density   annotated pixels / all pixels
-  inlier    annotated pixels within 5 % of depth_gt
-  leak      annotated pixels more than 10 % behind the true surface (occluded points let through)
+  inlier    annotated pixels whose depth is within 5 % of the true depth the pixel sees
+  leak      annotated pixels more than 10 % behind every surface the pixel sees (occluded points let through)
+  centre    annotated pixels within 5 % of depth_gt, the true depth at the pixel's centre only
   normal°   median angle between the annotated and the true normal
   time      median seconds per frame (the whole pipeline; map and normals cached)
+
+How a pixel's depth is judged: wildcross_viewer/synth/fidelity.py. In short, a map point anywhere in a
+pixel's square projects into it, so it is right if a surface the pixel sees (at its centre or at 4×4
+points over its square) is at that depth; ``centre`` alone cannot be met by any annotation from points
+at 192×144 (trunk edges, ground sloping across a pixel). The row ``exact`` shows it: the truly visible
+map points (a ray cast to each), projected the same way.
+
 The paper's Figure 5 in numbers: naive projection leaks; GHPR removes the leaks.
 """
 
@@ -17,41 +25,91 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from dataclasses import dataclass
 
 import numpy as np
-from _scenes import DENSE_VOXEL, dense_root, sample_root
+from _scenes import DENSE_VOXEL, dense_root, sample_root, truly_visible
 
 from wildcross_viewer.annotate import AnnotationParams, annotate_frame
+from wildcross_viewer.annotate.normals import map_normals
 from wildcross_viewer.annotate.pipeline import DEFAULT_OCCLUSION_SCALE_PX
+from wildcross_viewer.annotate.project import pixels_of, to_images
 from wildcross_viewer.annotate.visibility import gamma_for_scale
 from wildcross_viewer.dataset import open_dataset
+from wildcross_viewer.synth.fidelity import score
+from wildcross_viewer.synth.writer import World, spec_of
 
 
-def score(seq, i, ann):
-    gt, ngt = seq.load_depth_gt(i), seq.load_normals_gt(i)
-    m = ann.depth > 0
-    d, g = ann.depth[m], gt[m]
-    inlier = np.mean((g > 0) & (np.abs(d - g) < 0.05 * g)) if m.any() else np.nan
-    leak = np.mean((g > 0) & (d > 1.1 * g)) if m.any() else np.nan
-    both = m & (np.linalg.norm(ngt, axis=-1) > 0)
-    cos = np.clip(np.sum(ann.normals[both] * ngt[both], axis=-1), -1, 1)
-    return m.mean(), inlier, leak, float(np.degrees(np.median(np.arccos(cos)))) if both.any() else np.nan
+@dataclass
+class Row:
+    method: str
+    gamma: float | None
+    density: float
+    inlier: float
+    leak: float
+    centre: float
+    normal_deg: float
+    seconds: float
 
 
-def run(label, frames, runs, voxel):
+def exact_annotation(root, seq, i: int, voxel: float):
+    """Depth and normals from the truly visible map points (a ray cast to each), projected as the
+    pipeline projects: what a perfect visibility method would give."""
+    cam = seq.camera
+    T = seq.frames[i].T_world_cam
+    gmap = seq.global_map(voxel)
+    cut = gmap.cut_frustum(T, cam, 60.0)
+    vis = truly_visible(root, T, cut.world())
+    normals = np.take(map_normals(gmap), cut.index[vis], axis=0) @ T[:3, :3].astype(np.float32)
+    px = np.clip(pixels_of(cut.uv[vis]), 0, [cam.width - 1, cam.height - 1])
+    return to_images(px, cut.distance[vis], normals, (cam.height, cam.width))
+
+
+def run(label, root, frames, runs, voxel) -> list[Row]:
+    world = World(spec_of(root))
     print(f"\n{label}")
-    print(f"{'method':16s} {'γ':>9s} {'density':>8s} {'inlier':>7s} {'leak':>6s} {'normal°':>8s} {'time':>8s}")
+    head = ("density", 8), ("inlier", 7), ("leak", 6), ("centre", 7), ("normal°", 8), ("time", 8)
+    print(f"{'method':16s} {'γ':>9s} " + " ".join(f"{h:>{w}s}" for h, w in head))
+    out = []
     for method, gamma in runs:
         rows, times = [], []
         for seq, i in frames:
-            params = AnnotationParams(method=method, gamma=gamma, voxel=voxel)
             t = time.perf_counter()
-            ann = annotate_frame(seq, i, params=params, use_cache=False)
+            if method == "exact":
+                depth, normals = exact_annotation(root, seq, i, voxel)
+            else:
+                params = AnnotationParams(method=method, gamma=gamma, voxel=voxel)
+                ann = annotate_frame(seq, i, params=params, use_cache=False)
+                depth, normals = ann.depth, ann.normals
             times.append(time.perf_counter() - t)
-            rows.append(score(seq, i, ann))
+            f = score(world.forest, seq, i, depth, normals)
+            rows.append((f.density, f.inlier, f.leak, f.centre, f.normal_deg))
         r = np.nanmean(np.array(rows, dtype=float), axis=0)
+        row = Row(method, gamma, *r, statistics.median(times))
+        out.append(row)
         g = "-" if gamma is None and not method.startswith("ghpr") else ("auto" if gamma is None else f"{gamma:g}")
-        print(f"{method:16s} {g:>9s} {r[0]:8.3f} {r[1]:7.3f} {r[2]:6.3f} {r[3]:8.1f} {statistics.median(times):7.3f}s")
+        print(
+            f"{method:16s} {g:>9s} {row.density:8.3f} {row.inlier:7.3f} {row.leak:6.3f} {row.centre:7.3f} "
+            f"{row.normal_deg:8.1f} {row.seconds:7.3f}s"
+        )
+    return out
+
+
+def verdict(rows: list[Row], auto_gamma: float) -> None:
+    """The issue's target: inlier ≥ 97 % at a density the straightforward reference reaches."""
+    ours = next(r for r in rows if r.method == "ghpr" and r.gamma is None)
+    refs = [r for r in rows if r.method == "ghpr_reference"]
+    best = max(refs, key=lambda r: r.inlier)
+    denser = [r for r in refs if r.density >= ours.density]
+    print(
+        f"  ours, auto γ ({auto_gamma:.3g}): inlier {ours.inlier:.3f} at density {ours.density:.3f}; "
+        f"the reference's best inlier {best.inlier:.3f} (γ {best.gamma:g}, density {best.density:.3f})"
+    )
+    if denser:
+        r = max(denser, key=lambda r: r.inlier)
+        print(f"  the reference reaches density {r.density:.3f} ≥ ours at γ {r.gamma:g}, with inlier {r.inlier:.3f}")
+    else:
+        print("  no reference γ here reaches our density")
 
 
 def main() -> None:
@@ -59,28 +117,29 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer frames and γ values")
     args = ap.parse_args()
 
-    ds = open_dataset(sample_root())
-    step = 10 if args.quick else 5  # frames with truth are every 5th
-    frames = [(s, i) for s in ds.sequences.values() for i in range(0, len(s.frames), step)]
+    root = sample_root()
+    ds = open_dataset(root)
+    every = spec_of(root).truth_every * (2 if args.quick else 1)
+    frames = [(s, i) for s in ds.sequences.values() for i in range(0, len(s.frames), every)]
     cam = next(iter(ds.sequences.values())).camera
-    gammas = [-3e-4, -1e-3, -1e-2] if args.quick else [-1e-4, -3e-4, -1e-3, -3e-3, -1e-2, -3e-2]
+    gammas = [-3e-3, -1e-2] if args.quick else [-3e-4, -1e-3, -3e-3, -1e-2, -3e-2]
     base = [("naive", None), ("zbuffer", None), ("hpr", None)]
-    ghpr = [(m, g) for g in gammas for m in ("ghpr_reference", "ghpr")] + [("ghpr", None)]
+    ghpr = [(m, g) for g in gammas for m in ("ghpr_reference", "ghpr")] + [("ghpr", None), ("exact", None)]
     auto = gamma_for_scale(DEFAULT_OCCLUSION_SCALE_PX, cam.fx)
-    run(f"sample: {len(frames)} frames at {cam.width}×{cam.height} (auto γ = {auto:.3g})", frames, base + ghpr, 0.1)
+    label = f"sample: {len(frames)} frames at {cam.width}×{cam.height} (auto γ = {auto:.3g})"
+    verdict(run(label, root, frames, base + ghpr, 0.1), auto)
 
-    dense = open_dataset(dense_root())["V-01"]
+    droot = dense_root()
+    dense = open_dataset(droot)["V-01"]
     dframes = [(dense, i) for i in ((2, 4) if args.quick else range(1, 6))]
     dgammas = [-3e-5, -1e-4, -3e-4] if args.quick else [-1e-5, -3e-5, -1e-4, -3e-4, -1e-3]
     dauto = gamma_for_scale(DEFAULT_OCCLUSION_SCALE_PX, dense.camera.fx)
-    dghpr = [(m, g) for g in dgammas for m in ("ghpr_reference", "ghpr")] + [("ghpr", None)]
-    run(
+    dghpr = [(m, g) for g in dgammas for m in ("ghpr_reference", "ghpr")] + [("ghpr", None), ("exact", None)]
+    label = (
         f"dense scene: {len(dframes)} frames at {dense.camera.width}×{dense.camera.height}, "
-        f"map voxel {DENSE_VOXEL} m (auto γ = {dauto:.3g})",
-        dframes,
-        base + dghpr,
-        DENSE_VOXEL,
+        f"map voxel {DENSE_VOXEL} m (auto γ = {dauto:.3g})"
     )
+    verdict(run(label, droot, dframes, base + dghpr, DENSE_VOXEL), dauto)
 
 
 if __name__ == "__main__":

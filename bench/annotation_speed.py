@@ -129,19 +129,24 @@ def main() -> None:
             speedup = results.get("ghpr_reference", 0) / t if "ghpr_reference" in results else float("nan")
             print(f"{len(sel):>10,} {name:16s} {t:8.3f} {f1(vis, truth):6.3f} {speedup:6.1f}")
 
-    print("\nwhole on-demand frames (frustum cut + normals + culling + visibility + projection)")
-    for i in range(1, 6):
-        stats = []
-        for method in ("ghpr", "ghpr_reference"):
-            p = AnnotationParams(method=method, voxel=DENSE_VOXEL)
-            reps = 1 if method == "ghpr_reference" else max(3, args.repeat)
-            ann, t = timed(lambda p=p, i=i: annotate_frame(seq, i, params=p, use_cache=False), reps)
-            stats.append((t, ann.stats["points_in"], ann.stats["pixels_annotated"]))
-        (t_ours, n_in, px_ours), (t_ref, _, px_ref) = stats
-        print(
-            f"  frame {i}: {n_in:>9,} candidates  ghpr {t_ours:.3f} s ({px_ours:,} px)  "
-            f"reference {t_ref:.3f} s ({px_ref:,} px)  {t_ref / t_ours:.1f}×"
-        )
+    # Auto γ, and the γ with the reference's best inlier rate on this scene (bench/annotation_fidelity.py).
+    for label, g in (("auto γ", None), ("γ -3e-4", -3e-4)):
+        print(f"\nwhole on-demand frames at {label} (frustum cut + normals + culling + visibility + projection)")
+        ours = []
+        for i in range(1, 6):
+            stats = []
+            for method in ("ghpr", "ghpr_reference"):
+                p = AnnotationParams(method=method, gamma=g, voxel=DENSE_VOXEL)
+                reps = 1 if method == "ghpr_reference" else max(3, args.repeat)
+                ann, t = timed(lambda p=p, i=i: annotate_frame(seq, i, params=p, use_cache=False), reps)
+                stats.append((t, ann.stats["points_in"], ann.stats["pixels_annotated"]))
+            (t_ours, n_in, px_ours), (t_ref, _, px_ref) = stats
+            ours.append(t_ours)
+            print(
+                f"  frame {i}: {n_in:>9,} candidates  ghpr {t_ours:.3f} s ({px_ours:,} px)  "
+                f"reference {t_ref:.3f} s ({px_ref:,} px)  {t_ref / t_ours:.1f}×"
+            )
+        print(f"  median ghpr: {statistics.median(ours):.3f} s per frame")
     print(
         f"\nmap: {len(gmap):,} points in {len(gmap.tiles)} tiles; frame {FRAME} reads {cut.tiles_read} of them"
         f"\npeak memory annotating frame {FRAME}: {peak_memory(root, FRAME)}"

@@ -136,7 +136,9 @@ function showAnnotation() {
     .then((s) => {
       if (i !== state.index) return;
       const ms = Math.round(1000 * (s.seconds?.total ?? 0));
-      $("ann-stats").textContent = `${s.pixels_annotated} px · ${s.points_visible}/${s.points_in ?? 0} points visible · γ ${Number(s.gamma).toPrecision(2)} · ${ms} ms`;
+      const pct = (x) => (x == null ? "–" : `${(100 * x).toFixed(1)} %`);
+      const truth = s.truth ? ` · vs truth: inlier ${pct(s.truth.inlier)}, leak ${pct(s.truth.leak)}` : "";
+      $("ann-stats").textContent = `${s.pixels_annotated} px · ${s.points_visible}/${s.points_in ?? 0} points visible · γ ${Number(s.gamma).toPrecision(2)} · ${ms} ms${truth}`;
     })
     .catch(report);
 }

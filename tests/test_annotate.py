@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import pytest
 
@@ -16,6 +18,9 @@ from wildcross_viewer.annotate.visibility import (
 )
 from wildcross_viewer.dataset import MapSource, build_global_map, open_dataset
 from wildcross_viewer.dataset import io as wio
+from wildcross_viewer.synth.fidelity import Fidelity, score
+from wildcross_viewer.synth.render import footprint_depths
+from wildcross_viewer.synth.writer import World, spec_of
 
 
 @pytest.fixture(scope="module")
@@ -114,27 +119,44 @@ def test_fast_ghpr_makes_the_reference_images(ds):
         assert np.mean(np.abs(fast.depth[both] - ref.depth[both]) < 1e-3) > 0.97
 
 
-def _score(seq, i, ann):
-    gt = seq.load_depth_gt(i)
-    m = ann.depth > 0
-    d, g = ann.depth[m], gt[m]
-    inlier = np.mean((g > 0) & (np.abs(d - g) < 0.05 * g))
-    leak = np.mean((g > 0) & (d > 1.1 * g))
-    return inlier, leak
+@pytest.fixture(scope="module")
+def forest(sample_root):
+    return World(spec_of(sample_root)).forest
 
 
-def test_ghpr_removes_what_naive_projection_leaks(ds, sample_root):
-    """The paper's Figure 5 in numbers: naive projection lets occluded points through; GHPR does not."""
+def test_footprint_depths_cover_the_pixel(ds, forest):
+    seq = ds["V-01"]
+    i = 20  # a frame with truth
+    gt, T = seq.load_depth_gt(i), seq.frames[i].T_world_cam
+    pixels = np.argwhere(np.ones_like(gt, dtype=bool))[:, ::-1]
+    centre = footprint_depths(forest, seq.camera, T, pixels, samples=1)[:, 0].reshape(gt.shape)
+    np.testing.assert_allclose(np.where(np.isfinite(centre), centre, 0), gt, atol=6e-4)  # depth_gt is in mm
+    # Along a trunk's edge a pixel's square holds both the trunk and what lies behind it.
+    edge = (gt[:, :-1] > 0) & (gt[:, 1:] > 1.5 * gt[:, :-1])
+    rows, cols = np.nonzero(edge)
+    fp = footprint_depths(forest, seq.camera, T, np.stack([cols, rows], axis=1))
+    near, far = np.nanmin(np.where(np.isfinite(fp), fp, np.nan), axis=1), np.max(fp, axis=1)
+    assert rows.size > 20 and np.mean(far > 1.3 * near) > 0.3
+
+
+def test_ghpr_removes_what_naive_projection_leaks(ds, forest):
+    """The paper's Figure 5 in numbers: naive projection lets occluded points through; GHPR does not, and
+    what it keeps is right (the target: inlier ≥ 97 %; bench/annotation_fidelity.py)."""
     rows = {"naive": [], "ghpr": []}
     for name in ("V-01", "V-03"):
         seq = ds[name]
         for i in range(0, len(seq.frames), 10):
             for m in rows:
-                rows[m].append(_score(seq, i, annotate_frame(seq, i, method=m)))
-    naive, ghpr = np.mean(rows["naive"], axis=0), np.mean(rows["ghpr"], axis=0)
-    assert naive[1] > 0.25, f"naive projection leaks {naive[1]:.2f} of its pixels"
-    assert ghpr[1] < naive[1] / 5
-    assert ghpr[0] > naive[0] + 0.2
+                ann = annotate_frame(seq, i, method=m)
+                rows[m].append(score(forest, seq, i, ann.depth, ann.normals))
+    naive, ghpr = ({f.name: np.mean([getattr(r, f.name) for r in rows[m]]) for f in fields(Fidelity)} for m in rows)
+    assert naive["leak"] > 0.25, f"naive projection leaks {naive['leak']:.2f} of its pixels"
+    assert ghpr["leak"] < naive["leak"] / 10
+    assert ghpr["inlier"] > 0.97 and ghpr["inlier"] > naive["inlier"] + 0.2
+    assert ghpr["density"] > 0.05, "GHPR keeps a useful share of the pixels"
+    assert ghpr["normal_deg"] < 10
+    # At pixel centres alone even right points miss at trunk edges: the footprint score is needed.
+    assert ghpr["centre"] < ghpr["inlier"] - 0.03
 
 
 def test_annotation_images_stats_and_cache(ds):

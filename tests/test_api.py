@@ -67,7 +67,8 @@ def test_frames_pages(client, ds):
     seq = ds["V-02"]
     assert f["stamp"] == seq.frames[10].stamp
     np.testing.assert_allclose(f["position"], seq.frames[10].T_world_cam[:3, 3])
-    assert set(f["files"]) >= {"rgb", "depth", "normals"} and ("depth_gt" in f["files"]) == (10 % 5 == 0)
+    assert set(f["files"]) >= {"rgb", "depth", "normals"} and "depth_gt" in f["files"], "truth every 10th"
+    assert "depth_gt" not in page["frames"][1]["files"]
 
 
 def test_rgb_is_the_file_and_has_an_etag(client, ds):
@@ -94,9 +95,10 @@ def test_depth_styles(client, ds):
     overlay = _png(client.get("/api/sequences/V-01/frames/6/depth?style=overlay").content)[..., ::-1]
     rgb = seq.load_rgb(6)
     np.testing.assert_array_equal(overlay[d == 0], rgb[d == 0] // 2)
-    truth = client.get("/api/sequences/V-01/frames/5/depth?style=raw&truth=true")
+    truth = client.get("/api/sequences/V-01/frames/10/depth?style=raw&truth=true")
     assert truth.status_code == 200
-    assert client.get("/api/sequences/V-01/frames/6/depth?truth=true").status_code == 404, "truth only every 5th"
+    np.testing.assert_allclose(_png(truth.content) / 1000.0, seq.load_depth_gt(10), atol=1e-6)
+    assert client.get("/api/sequences/V-01/frames/6/depth?truth=true").status_code == 404, "truth every 10th only"
 
 
 def test_normals_styles(client, ds):
@@ -120,6 +122,12 @@ def test_on_demand_annotation_and_its_stats(client):
     assert again["pixels_annotated"] == stats["pixels_annotated"]
     naive = client.get("/api/sequences/V-01/frames/10/annotation/stats?method=naive").json()
     assert naive["pixels_annotated"] > stats["pixels_annotated"], "naive projection keeps the occluded points"
+    # Frame 10 of the synthetic sample has truth: each annotation is scored against it.
+    assert again["truth"]["inlier"] > 0.95 and again["truth"]["leak"] < 0.03
+    assert naive["truth"]["leak"] > 5 * again["truth"]["leak"], "the truth score shows naive projection's leaks"
+    assert again["truth"]["density"] == pytest.approx(stats["pixels_annotated"] / (144 * 192))
+    assert "truth" not in stats, "the image's header carries the pipeline's stats only"
+    assert client.get("/api/sequences/V-01/frames/11/annotation/stats").json().get("truth") is None, "no truth there"
     for style in ("color", "overlay", "normals"):
         assert _png(client.get(f"/api/sequences/V-01/frames/10/annotation?style={style}").content).shape == (
             144,

@@ -62,6 +62,8 @@ def test_step_flag_reload_and_see_it(browser, sample_root, tmp_path):
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(server.url + "/")
         page.wait_for_function("document.querySelector('#frame-label').textContent.startsWith('frame 0 /')")
+        # Frame 0 of the synthetic sample has truth: the on-demand annotation is scored against it.
+        page.wait_for_function("/vs truth: inlier \\d+\\.\\d %/.test(document.querySelector('#ann-stats').textContent)")
         page.fill("#token", token)
         page.click("text=use token")
         page.wait_for_function("document.querySelector('#who').textContent.includes('alice')")
@@ -72,6 +74,8 @@ def test_step_flag_reload_and_see_it(browser, sample_root, tmp_path):
         page.wait_for_function("document.querySelector('#frame-label').textContent.startsWith('frame 3 /')")
         page.keyboard.press("ArrowLeft")
         page.wait_for_function("document.querySelector('#frame-label').textContent.startsWith('frame 2 /')")
+        page.wait_for_function("/points visible/.test(document.querySelector('#ann-stats').textContent)")
+        assert "vs truth" not in page.inner_text("#ann-stats"), "frame 2 has no truth to score against"
         page.keyboard.press("2")  # reason shortcut 2: misaligned to image
         try:
             page.wait_for_function("document.querySelector('#frame-flags').textContent.includes('Misaligned to image')")
@@ -151,6 +155,9 @@ def test_failure_browser_shows_retrievals_and_flags_a_depth_frame(browser, sampl
         page.evaluate(f"localStorage.setItem('wcv-token', {token!r})")
         page.reload()
         page.wait_for_function("document.querySelector('#who').textContent.includes('dora')")
+        # The runs list and the matrix load on their own, after the page: wait for them, then count.
+        page.wait_for_function("document.querySelectorAll('#runs tbody tr').length >= 3")
+        page.wait_for_function("[...document.querySelectorAll('#matrix td')].some(td => /\\d/.test(td.textContent))")
         assert page.locator("#runs tbody tr").count() == 3  # two LPR runs and a depth run
         assert page.locator("#matrix td").filter(has_text=re.compile(r"\d")).count() == 1  # V-02 × V-01
 

@@ -11,6 +11,7 @@ from reference_raycast import distance_along_ray
 from wildcross_viewer.cli import main
 from wildcross_viewer.dataset import open_dataset
 from wildcross_viewer.dataset.poses import invert, transform_points, yaw_of
+from wildcross_viewer.synth.lidar import thin
 from wildcross_viewer.synth.writer import World, spec_of
 
 
@@ -168,3 +169,28 @@ def test_sample_shows_intra_sequence_and_reverse_revisits(ds):
         axis=1,
     )
     assert 0.3 < np.median(offset) < 5.0, "V-04 repeats V-01 with a small lateral offset"
+
+
+def test_submap_thinning_keeps_near_surfaces_finer():
+    """One point per voxel, voxels growing with range: near ground keeps more points per square metre."""
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(-30, 30, (200_000, 2))
+    ground = np.column_stack([xy, np.full(len(xy), -1.5)])  # a flat ground 1.5 m below the sensor
+    r = np.linalg.norm(ground, axis=1)
+    near_ring, far_ring = (r > 3) & (r < 6), (r > 22) & (r < 28)
+
+    def per_m2(keep, ring, area):
+        return np.count_nonzero(ring[keep]) / area
+
+    near_area, far_area = np.pi * (6**2 - 3**2), np.pi * (28**2 - 22**2)
+    uniform = thin(ground, np.random.default_rng(0), 1.4)
+    adaptive = thin(ground, np.random.default_rng(0), 2.2, 0.6, 0.1)
+    assert np.all(np.diff(adaptive) > 0) and np.all(np.diff(uniform) > 0), "sorted rows, each once"
+    u = per_m2(uniform, near_ring, near_area) / per_m2(uniform, far_ring, far_area)
+    a = per_m2(adaptive, near_ring, near_area) / per_m2(adaptive, far_ring, far_area)
+    assert 0.8 < u < 1.25, "one voxel size: the same density everywhere"
+    assert a > 5, f"near ground is only {a:.1f}× as dense as far ground"
+    # At most one kept point per 0.6 m cell near the sensor.
+    near_kept = ground[adaptive][near_ring[adaptive]]
+    cells = np.floor(near_kept / 0.6).astype(np.int64)
+    assert len(np.unique(cells, axis=0)) == len(cells)

@@ -144,6 +144,7 @@ def cmd_make_sample(args: argparse.Namespace) -> int:
             "frame_interval": args.frame_interval,
             "submap_interval": args.submap_interval,
             "submap_voxel": args.submap_voxel,
+            "submap_voxel_per_m": args.submap_voxel_per_m,
             "truth_every": args.truth_every,
             "laps": args.laps,
             "short_laps": args.short_laps,
@@ -468,7 +469,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=int, help="image height in pixels")
     p.add_argument("--frame-interval", type=float, help="seconds between camera frames")
     p.add_argument("--submap-interval", type=float, help="seconds between lidar submaps")
-    p.add_argument("--submap-voxel", type=float, help="keep one lidar point per voxel of this size (0: all)")
+    p.add_argument("--submap-voxel", type=float, help="keep one lidar point per voxel of at most this size (0: all)")
+    p.add_argument("--submap-voxel-per-m", type=float, help="voxel size per metre of range (0: one size)")
     p.add_argument("--truth-every", type=int, help="write depth_gt/normals_gt for every n-th frame")
     p.add_argument("--laps", type=float, help="laps of the loop walked by sequence 01")
     p.add_argument("--short-laps", type=float, help="laps walked by sequences 02 and 04")

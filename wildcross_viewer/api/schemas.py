@@ -83,6 +83,17 @@ class SubmapInfo(BaseModel):
     T_world_submap: list[list[float]]
 
 
+class TruthScore(BaseModel):
+    """An annotation against a synthetic frame's exact truth (wildcross_viewer/synth/fidelity.py); shares
+    of the annotated pixels, None when nothing is annotated."""
+
+    density: float
+    inlier: float | None = Field(description="within 5 % of a depth the pixel sees (centre or its square)")
+    leak: float | None = Field(description="more than 10 % behind every surface the pixel sees")
+    centre: float | None = Field(description="within 5 % of depth_gt at the pixel centre")
+    normal_deg: float | None = Field(description="median angle to the true normal, degrees")
+
+
 class AnnotationStats(BaseModel):
     model_config = ConfigDict(extra="allow")
     method: str
@@ -90,6 +101,7 @@ class AnnotationStats(BaseModel):
     max_range: float
     pixels_annotated: int
     points_visible: int
+    truth: TruthScore | None = Field(None, description="only for synthetic frames with depth_gt and normals_gt")
 
 
 class Reason(BaseModel):

@@ -43,10 +43,14 @@ def scan(
     window: float = 1.0,
     rng: np.random.Generator,
     voxel: float = 0.0,
+    voxel_near: float | None = None,
+    voxel_per_m: float = 0.0,
 ) -> NDArray[np.float32]:
     """Points (N×4: x, y, z, intensity 0–255) seen in ``window`` seconds around ``t_center``, in the
     sensor frame at ``t_center``. With ``voxel`` > 0 one real point per voxel is kept (not a centroid,
-    so every point stays exactly on a surface, up to the range noise)."""
+    so every point stays exactly on a surface, up to the range noise). With ``voxel_per_m`` > 0 the
+    voxel grows with range, ``voxel_per_m`` × range from ``voxel_near`` up to ``voxel``: thinning then
+    keeps near surfaces as detailed, relative to far ones, as the lidar saw them (see :func:`thin`)."""
     revs = max(1, round(window * lidar.rate))
     times = t_center - window / 2 + (np.arange(revs) + 0.5) / lidar.rate
     poses = pose_at(times)
@@ -67,9 +71,36 @@ def scan(
     T_world_submap = pose_at(np.array([t_center]))[0]
     local = transform_points(invert(T_world_submap), world)
     if voxel > 0 and local.shape[0]:
-        order = rng.permutation(local.shape[0])
-        keys = np.floor(local[order] / voxel).astype(np.int64)
-        _, first = np.unique(keys, axis=0, return_index=True)
-        keep = np.sort(order[first])
+        keep = thin(local, rng, voxel, voxel_near, voxel_per_m)
         local, intensity = local[keep], intensity[keep]
     return np.concatenate([local, intensity[:, None]], axis=1).astype(np.float32)
+
+
+VOXEL_STEP = 1.25  # range-adaptive voxel sizes come in steps of this ratio, so each size is one grid
+
+
+def thin(
+    local: NDArray[np.float64],
+    rng: np.random.Generator,
+    voxel: float,
+    voxel_near: float | None = None,
+    voxel_per_m: float = 0.0,
+) -> NDArray[np.int64]:
+    """Sorted rows of ``local`` (sensor frame) to keep: one random point per voxel.
+
+    A spinning lidar's spacing grows with range, and so does a camera pixel's footprint, so one voxel
+    size for all ranges thins near surfaces far more than far ones. With ``voxel_per_m`` > 0 a point at
+    range r falls in a voxel of about ``voxel_per_m`` × r (at least ``voxel_near``, at most ``voxel``).
+    """
+    order = rng.permutation(local.shape[0])
+    pts = local[order]
+    if voxel_per_m > 0:
+        near = voxel if voxel_near is None else min(voxel_near, voxel)
+        size = np.clip(voxel_per_m * np.linalg.norm(pts, axis=1), near, voxel)
+        step = np.round(np.log(size / near) / np.log(VOXEL_STEP)).astype(np.int64)
+        cells = np.floor(pts / (near * VOXEL_STEP ** step[:, None])).astype(np.int64)
+        keys = np.column_stack([step, cells])
+    else:
+        keys = np.floor(pts / voxel).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return np.sort(order[first])

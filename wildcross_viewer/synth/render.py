@@ -129,3 +129,33 @@ def render_view(forest: Forest, camera: Camera, T_world_cam: NDArray[np.float64]
     normals_cam = np.where(hit[:, None], hits.normal @ R, 0.0)  # world → camera: Rᵀ n
     h, w = camera.height, camera.width
     return Render(_to_uint8(colour).reshape(h, w, 3), depth.reshape(h, w), normals_cam.reshape(h, w, 3))
+
+
+def footprint_depths(
+    forest: Forest,
+    camera: Camera,
+    T_world_cam: NDArray[np.float64],
+    pixels: NDArray[np.int64],
+    *,
+    samples: int = 4,
+    max_range: float = 60.0,
+) -> NDArray[np.float64]:
+    """Exact depth at ``samples``×``samples`` points spread evenly over each pixel's square (pixels: M×2
+    as column, row), (M, samples²) metres along each point's own ray, ``inf`` where it meets nothing.
+
+    ``depth_gt`` holds the depth at pixel centres only. Where a pixel straddles a trunk's edge, or a
+    slope that changes depth by more than a few percent within one pixel, a point anywhere in the
+    pixel's square projects into it with a depth the centre does not see: these say which depths the
+    pixel covers. With ``samples=1`` this is the centre ray, i.e. ``depth_gt``.
+    """
+    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    offsets = (np.arange(samples) + 0.5) / samples - 0.5
+    du, dv = (a.ravel() for a in np.meshgrid(offsets, offsets))
+    u = px[:, 0:1] + du
+    v = px[:, 1:2] + dv
+    rays = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones_like(u)], axis=-1)
+    rays = rays.reshape(-1, 3)
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    hits = cast(forest, T[:3, 3], rays @ T[:3, :3].T, max_range)
+    return hits.t.reshape(px.shape[0], samples * samples)

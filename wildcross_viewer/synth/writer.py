@@ -36,7 +36,7 @@ from .render import render_view
 from .routes import Route, Walk, camera_extrinsic, sample_routes
 from .scene import Forest
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: submaps thinned with range-adaptive voxels
 EPOCH = 1_624_320_000.0  # June 2021, when Wild-Places was recorded: stamps look like the real ones
 
 
@@ -52,12 +52,17 @@ class SampleSpec:
     frame_interval: float = 12.0  # seconds between kept camera frames (the real camera runs at 15 Hz)
     submap_interval: float = 12.0  # seconds between submaps (the real dataset: 0.5 s)
     submap_window: float = 1.0  # seconds of lidar in each submap
-    submap_voxel: float = 1.4  # keep one point per voxel of this size (0 = every point)
+    # Keep one point per voxel: 0.1 m of voxel per metre of range, from 0.6 m near the sensor to 2.2 m. For
+    # the same bytes as one 1.4 m voxel everywhere this keeps the near surfaces a camera annotates
+    # (bench/annotation_fidelity.py); 0 = every point.
+    submap_voxel: float = 2.2
+    submap_voxel_near: float = 0.6
+    submap_voxel_per_m: float = 0.1  # 0 = submap_voxel at every range
     lidar_range: float = 30.0
     lidar_beams: int = 16
     lidar_azimuth_step_deg: float = 1.0
     max_depth: float = 60.0  # the benchmark keeps 0.001–60 m
-    truth_every: int = 5  # write depth_gt / normals_gt for every n-th frame
+    truth_every: int = 10  # write depth_gt / normals_gt for every n-th frame
     perimeter: float = 350.0  # metres of the shared loop
     laps: float = 2.2  # sequence 01 walks this many laps of the loop
     short_laps: float = 1.0  # 02 and 04 are shorter walks of the same route
@@ -67,7 +72,15 @@ class SampleSpec:
     @classmethod
     def dense(cls, **overrides) -> SampleSpec:
         """Closer to the real density, for benchmarks (not committed)."""
-        base = dict(width=640, height=480, frame_interval=4.0, submap_interval=2.0, submap_voxel=0.05, truth_every=1)
+        base = dict(
+            width=640,
+            height=480,
+            frame_interval=4.0,
+            submap_interval=2.0,
+            submap_voxel=0.05,
+            submap_voxel_per_m=0.0,
+            truth_every=1,
+        )
         return cls(**{**base, **overrides})
 
 
@@ -145,6 +158,8 @@ class World:
             window=self.spec.submap_window,
             rng=rng,
             voxel=self.spec.submap_voxel,
+            voxel_near=self.spec.submap_voxel_near,
+            voxel_per_m=self.spec.submap_voxel_per_m,
         )
 
 
@@ -227,4 +242,6 @@ def spec_of(folder: Path) -> SampleSpec:
     spec = doc["spec"]
     spec["speeds"] = tuple(spec["speeds"])
     spec["sequences"] = tuple(spec.get("sequences", SampleSpec.sequences))
+    if doc.get("generator_version", 1) < 2:  # version 1 thinned every submap with one voxel size
+        spec.setdefault("submap_voxel_per_m", 0.0)
     return replace(SampleSpec(), **spec)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable
+from dataclasses import asdict
 from typing import Annotated
 
 import cv2
@@ -17,6 +18,7 @@ from ...dataset import DatasetError, Sequence
 from ...dataset import io as dio
 from ...dataset.poses import matrix_to_quat
 from ...render.images import depth_colour, encode, normals_colour, topdown
+from ...synth.fidelity import forest_of, score
 from .. import schemas
 from ..deps import Context, context, reader, sequence
 
@@ -250,12 +252,27 @@ def frame_annotation(
 def frame_annotation_stats(
     i: int,
     seq: Sequence = Depends(sequence),
+    ctx: Context = Depends(context),
     method: MethodQuery = "ghpr",
     gamma: GammaQuery = None,
     max_range: RangeQuery = 60.0,
 ):
     _frame_index(seq, i)
-    return _plain_stats(_annotate(seq, i, _params(method, gamma, max_range)).stats)
+    ann = _annotate(seq, i, _params(method, gamma, max_range))
+    stats = _plain_stats(ann.stats)
+    forest = forest_of(ctx.dataset.root)
+    if forest is not None and seq.has_file("depth_gt", i) and seq.has_file("normals_gt", i):
+        key = f"truth|{seq.path}|{i}|{ann.params}"
+        cached = ctx.cache.get(key)
+        if cached is None:
+            try:
+                f = score(forest, seq, i, ann.depth, ann.normals)
+            except DatasetError as e:
+                raise HTTPException(422, f"cannot score against the truth: {e}") from e
+            cached = json.dumps({k: None if np.isnan(v) else v for k, v in asdict(f).items()}).encode()
+            ctx.cache.put(key, cached)
+        stats["truth"] = json.loads(cached)
+    return stats
 
 
 def _plain_stats(stats: dict) -> dict:

@@ -1,0 +1,86 @@
+"""How right a depth and normal annotation is, against the exact truth of the synthetic forest.
+
+A pixel sees the surfaces at its centre (``depth_gt``) and at points spread over its square (rays cast
+in the analytic scene, :func:`~.render.footprint_depths`). A map point anywhere in the square projects
+into the pixel, so its depth is right when one of those surfaces is at that depth. Scored at centres
+only, a small image cannot be annotated from points at all: where a pixel straddles a trunk's edge, or
+the ground's depth changes by more than 5 % across one pixel, the centre sees one depth and a point in
+the same pixel another. Both scores are given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..dataset.sequence import Sequence
+from .render import footprint_depths
+from .scene import Forest
+from .writer import World, spec_of
+
+INLIER = 0.05  # relative depth error of an inlier
+LEAK = 0.10  # how far behind a surface an annotated depth is an occluded point let through
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """Shares of the annotated pixels (``density`` is of all pixels)."""
+
+    density: float
+    inlier: float  # within INLIER of a depth the pixel sees
+    leak: float  # more than LEAK behind every surface the pixel sees
+    centre: float  # within INLIER of depth_gt, the depth at the pixel's centre
+    normal_deg: float  # median angle to the true normal (at the centre)
+
+
+def score(
+    forest: Forest,
+    seq: Sequence,
+    i: int,
+    depth: NDArray[np.floating],
+    normals: NDArray[np.floating],
+    *,
+    samples: int = 4,
+    max_range: float = 60.0,
+) -> Fidelity:
+    """Score frame ``i``'s annotation (H×W metres, 0 = none; H×W×3 camera-frame normals) against the
+    frame's ``depth_gt`` and ``normals_gt`` and ``samples``² points per pixel of ``forest``."""
+    gt, ngt = seq.load_depth_gt(i), seq.load_normals_gt(i)
+    annotated = depth > 0
+    n = int(annotated.sum())
+    if n == 0:
+        return Fidelity(0.0, np.nan, np.nan, np.nan, np.nan)
+    at_centre = annotated & (gt > 0) & (np.abs(depth - gt) < INLIER * gt)
+    # The others get the surfaces over their whole square (agreeing at the centre already counts).
+    rows, cols = np.nonzero(annotated & ~at_centre)
+    T = seq.frames[i].T_world_cam
+    fp = footprint_depths(forest, seq.camera, T, np.stack([cols, rows], axis=1), samples=samples, max_range=max_range)
+    d, g = depth[rows, cols].astype(np.float64), gt[rows, cols]
+    seen = np.isfinite(fp)
+    covered = np.any(seen & (np.abs(d[:, None] - fp) < INLIER * fp), axis=1)
+    behind_all = np.all(~seen | (d[:, None] > (1 + LEAK) * fp), axis=1) & ((g == 0) | (d > (1 + LEAK) * g))
+    leak = behind_all & (seen.any(axis=1) | (g > 0))
+    both = annotated & (np.linalg.norm(ngt, axis=-1) > 0)
+    cos = np.clip(np.sum(normals[both] * ngt[both], axis=-1), -1, 1)
+    return Fidelity(
+        density=n / depth.size,
+        inlier=(int(at_centre.sum()) + int(covered.sum())) / n,
+        leak=int(leak.sum()) / n,
+        centre=int(at_centre.sum()) / n,
+        normal_deg=float(np.degrees(np.median(np.arccos(cos)))) if both.any() else np.nan,
+    )
+
+
+@lru_cache(maxsize=4)
+def forest_of(root: Path) -> Forest | None:
+    """The analytic forest a synthetic dataset was made from (its ``sample.json``), None for other data."""
+    if not (Path(root) / "sample.json").is_file():
+        return None
+    try:
+        return World(spec_of(root)).forest
+    except (ValueError, TypeError, KeyError):  # a sample.json from another generator: no truth to cast
+        return None
