@@ -6,6 +6,7 @@ from dataclasses import fields
 
 import numpy as np
 import pytest
+from scipy.ndimage import maximum_filter, minimum_filter
 
 from wildcross_viewer.annotate import AnnotationParams, annotate_frame
 from wildcross_viewer.annotate.normals import map_normals, normals_path
@@ -131,12 +132,23 @@ def test_footprint_depths_cover_the_pixel(ds, forest):
     pixels = np.argwhere(np.ones_like(gt, dtype=bool))[:, ::-1]
     centre = footprint_depths(forest, seq.camera, T, pixels, samples=1)[:, 0].reshape(gt.shape)
     np.testing.assert_allclose(np.where(np.isfinite(centre), centre, 0), gt, atol=6e-4)  # depth_gt is in mm
-    # Along a trunk's edge a pixel's square holds both the trunk and what lies behind it.
-    edge = (gt[:, :-1] > 0) & (gt[:, 1:] > 1.5 * gt[:, :-1])
-    rows, cols = np.nonzero(edge)
+    # The points are spread evenly around the centre: over smooth surfaces their mean depth is the centre's
+    # (a grid shifted by 1/8 pixel would be 15× further off).
+    g = np.where(gt > 0, gt, np.inf)
+    smooth = (gt > 0) & (maximum_filter(np.where(gt > 0, gt, 1e9), 3) < 1.2 * minimum_filter(g, 3))
+    rows, cols = np.nonzero(smooth)
     fp = footprint_depths(forest, seq.camera, T, np.stack([cols, rows], axis=1))
-    near, far = np.nanmin(np.where(np.isfinite(fp), fp, np.nan), axis=1), np.max(fp, axis=1)
-    assert rows.size > 20 and np.mean(far > 1.3 * near) > 0.3
+    rel = np.nanmean(np.where(np.isfinite(fp), fp, np.nan), axis=1) / gt[rows, cols] - 1
+    assert rows.size > 5000 and np.nanmedian(np.abs(rel)) < 5e-4
+    # Along a trunk's edge, the near pixel's square often holds what lies behind too: as often with the
+    # far side to the left as to the right.
+    far_right = (gt[:, :-1] > 0) & (gt[:, 1:] > 1.5 * gt[:, :-1])
+    far_left = (gt[:, 1:] > 0) & (gt[:, :-1] > 1.5 * gt[:, 1:])
+    for edge, near_side in ((far_right, 0), (far_left, 1)):
+        rows, cols = np.nonzero(edge)
+        fp = footprint_depths(forest, seq.camera, T, np.stack([cols + near_side, rows], axis=1))
+        near, far = np.nanmin(np.where(np.isfinite(fp), fp, np.nan), axis=1), np.max(fp, axis=1)
+        assert rows.size > 100 and 0.3 < np.mean(far > 1.3 * near) < 0.7
 
 
 def test_ghpr_removes_what_naive_projection_leaks(ds, forest):
@@ -157,6 +169,17 @@ def test_ghpr_removes_what_naive_projection_leaks(ds, forest):
     assert ghpr["normal_deg"] < 10
     # At pixel centres alone even right points miss at trunk edges: the footprint score is needed.
     assert ghpr["centre"] < ghpr["inlier"] - 0.03
+
+
+def test_truth_score_from_a_sample_of_pixels(ds, forest):
+    """The viewer checks at most a few thousand pixels over their square: the shares stay close."""
+    seq = ds["V-01"]
+    ann = annotate_frame(seq, 10, method="naive")  # many pixels miss at their centre
+    full = score(forest, seq, 10, ann.depth, ann.normals)
+    part = score(forest, seq, 10, ann.depth, ann.normals, max_checked=300)
+    assert full.leak > 0.2 and full.inlier < 0.8
+    assert abs(part.inlier - full.inlier) < 0.03 and abs(part.leak - full.leak) < 0.03
+    assert part.centre == full.centre and part.density == full.density
 
 
 def test_annotation_images_stats_and_cache(ds):

@@ -127,7 +127,8 @@ def test_on_demand_annotation_and_its_stats(client):
     assert naive["truth"]["leak"] > 5 * again["truth"]["leak"], "the truth score shows naive projection's leaks"
     assert again["truth"]["density"] == pytest.approx(stats["pixels_annotated"] / (144 * 192))
     assert "truth" not in stats, "the image's header carries the pipeline's stats only"
-    assert client.get("/api/sequences/V-01/frames/11/annotation/stats").json().get("truth") is None, "no truth there"
+    no_truth = client.get("/api/sequences/V-01/frames/11/annotation/stats")
+    assert no_truth.status_code == 200 and no_truth.json()["truth"] is None, "frame 11 has no truth"
     for style in ("color", "overlay", "normals"):
         assert _png(client.get(f"/api/sequences/V-01/frames/10/annotation?style={style}").content).shape == (
             144,

@@ -190,7 +190,10 @@ def test_submap_thinning_keeps_near_surfaces_finer():
     a = per_m2(adaptive, near_ring, near_area) / per_m2(adaptive, far_ring, far_area)
     assert 0.8 < u < 1.25, "one voxel size: the same density everywhere"
     assert a > 5, f"near ground is only {a:.1f}× as dense as far ground"
-    # At most one kept point per 0.6 m cell near the sensor.
-    near_kept = ground[adaptive][near_ring[adaptive]]
-    cells = np.floor(near_kept / 0.6).astype(np.int64)
-    assert len(np.unique(cells, axis=0)) == len(cells)
+    # Exactly one point per occupied cell: 0.6 m near the sensor; far away 2.2 m, the largest, no larger.
+    for ring, size in ((near_ring, 0.6), (far_ring, 2.2)):
+        kept = thin(ground[ring], np.random.default_rng(0), 2.2, 0.6, 0.1)
+        cells = np.unique(np.floor(ground[ring] / size).astype(np.int64), axis=0)
+        assert len(kept) == len(cells), f"{len(kept)} points kept from {len(cells)} cells of {size} m"
+    with pytest.raises(ValueError, match="positive"):
+        thin(ground, np.random.default_rng(0), 2.2, 0.0, 0.1)

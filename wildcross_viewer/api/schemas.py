@@ -85,7 +85,8 @@ class SubmapInfo(BaseModel):
 
 class TruthScore(BaseModel):
     """An annotation against a synthetic frame's exact truth (wildcross_viewer/synth/fidelity.py); shares
-    of the annotated pixels, None when nothing is annotated."""
+    of the annotated pixels, None when nothing is annotated. Of the pixels that miss at their centre, at
+    most 3000 (a fixed random sample) are checked over their square, and the shares estimated from them."""
 
     density: float
     inlier: float | None = Field(description="within 5 % of a depth the pixel sees (centre or its square)")

@@ -46,9 +46,14 @@ def score(
     *,
     samples: int = 4,
     max_range: float = 60.0,
+    max_checked: int | None = None,
 ) -> Fidelity:
     """Score frame ``i``'s annotation (H×W metres, 0 = none; H×W×3 camera-frame normals) against the
-    frame's ``depth_gt`` and ``normals_gt`` and ``samples``² points per pixel of ``forest``."""
+    frame's ``depth_gt`` and ``normals_gt`` and ``samples``² points per pixel of ``forest``.
+
+    Casting rays costs about 0.1 ms a pixel. With ``max_checked`` at most that many of the pixels that
+    miss at their centre are checked over their square (a fixed random sample), and the shares estimated
+    from them: for an answer while a person tunes γ, rather than for a benchmark."""
     gt, ngt = seq.load_depth_gt(i), seq.load_normals_gt(i)
     annotated = depth > 0
     n = int(annotated.sum())
@@ -57,6 +62,10 @@ def score(
     at_centre = annotated & (gt > 0) & (np.abs(depth - gt) < INLIER * gt)
     # The others get the surfaces over their whole square (agreeing at the centre already counts).
     rows, cols = np.nonzero(annotated & ~at_centre)
+    missed = rows.size
+    if max_checked is not None and missed > max_checked:
+        pick = np.sort(np.random.default_rng(0).choice(missed, max_checked, replace=False))
+        rows, cols = rows[pick], cols[pick]
     T = seq.frames[i].T_world_cam
     fp = footprint_depths(forest, seq.camera, T, np.stack([cols, rows], axis=1), samples=samples, max_range=max_range)
     d, g = depth[rows, cols].astype(np.float64), gt[rows, cols]
@@ -66,20 +75,27 @@ def score(
     leak = behind_all & (seen.any(axis=1) | (g > 0))
     both = annotated & (np.linalg.norm(ngt, axis=-1) > 0)
     cos = np.clip(np.sum(normals[both] * ngt[both], axis=-1), -1, 1)
+    per_checked = missed / max(1, rows.size)  # 1 unless sampled
     return Fidelity(
         density=n / depth.size,
-        inlier=(int(at_centre.sum()) + int(covered.sum())) / n,
-        leak=int(leak.sum()) / n,
+        inlier=(int(at_centre.sum()) + per_checked * int(covered.sum())) / n,
+        leak=per_checked * int(leak.sum()) / n,
         centre=int(at_centre.sum()) / n,
         normal_deg=float(np.degrees(np.median(np.arccos(cos)))) if both.any() else np.nan,
     )
 
 
-@lru_cache(maxsize=4)
 def forest_of(root: Path) -> Forest | None:
     """The analytic forest a synthetic dataset was made from (its ``sample.json``), None for other data."""
-    if not (Path(root) / "sample.json").is_file():
+    try:
+        st = (Path(root) / "sample.json").stat()
+    except OSError:
         return None
+    return _forest(Path(root), st.st_size, st.st_mtime_ns)
+
+
+@lru_cache(maxsize=4)
+def _forest(root: Path, size: int, mtime_ns: int) -> Forest | None:  # keyed by the file's version too
     try:
         return World(spec_of(root)).forest
     except (ValueError, TypeError, KeyError):  # a sample.json from another generator: no truth to cast

@@ -92,14 +92,16 @@ def thin(
     size for all ranges thins near surfaces far more than far ones. With ``voxel_per_m`` > 0 a point at
     range r falls in a voxel of about ``voxel_per_m`` × r (at least ``voxel_near``, at most ``voxel``).
     """
+    if not voxel > 0 or (voxel_near is not None and not voxel_near > 0):
+        raise ValueError(f"voxel sizes must be positive, got {voxel} and {voxel_near}")
     order = rng.permutation(local.shape[0])
     pts = local[order]
     if voxel_per_m > 0:
         near = voxel if voxel_near is None else min(voxel_near, voxel)
         size = np.clip(voxel_per_m * np.linalg.norm(pts, axis=1), near, voxel)
         step = np.round(np.log(size / near) / np.log(VOXEL_STEP)).astype(np.int64)
-        cells = np.floor(pts / (near * VOXEL_STEP ** step[:, None])).astype(np.int64)
-        keys = np.column_stack([step, cells])
+        cell = np.minimum(near * VOXEL_STEP**step, voxel)  # the top step is the largest voxel itself
+        keys = np.column_stack([step, np.floor(pts / cell[:, None]).astype(np.int64)])
     else:
         keys = np.floor(pts / voxel).astype(np.int64)
     _, first = np.unique(keys, axis=0, return_index=True)

@@ -53,8 +53,8 @@ class SampleSpec:
     submap_interval: float = 12.0  # seconds between submaps (the real dataset: 0.5 s)
     submap_window: float = 1.0  # seconds of lidar in each submap
     # Keep one point per voxel: 0.1 m of voxel per metre of range, from 0.6 m near the sensor to 2.2 m. For
-    # the same bytes as one 1.4 m voxel everywhere this keeps the near surfaces a camera annotates
-    # (bench/annotation_fidelity.py); 0 = every point.
+    # 15 % more bytes than one 1.4 m voxel everywhere this keeps the near surfaces a camera annotates, and
+    # annotations on the sample leak half as often (bench/annotation_fidelity.py); 0 = every point.
     submap_voxel: float = 2.2
     submap_voxel_near: float = 0.6
     submap_voxel_per_m: float = 0.1  # 0 = submap_voxel at every range

@@ -262,17 +262,20 @@ def frame_annotation_stats(
     stats = _plain_stats(ann.stats)
     forest = forest_of(ctx.dataset.root)
     if forest is not None and seq.has_file("depth_gt", i) and seq.has_file("normals_gt", i):
-        key = f"truth|{seq.path}|{i}|{ann.params}"
+        key = f"truth|{seq.path}|{i}|{_file_version(seq, 'depth_gt', i)}|{ann.params}"
         cached = ctx.cache.get(key)
         if cached is None:
             try:
-                f = score(forest, seq, i, ann.depth, ann.normals)
+                f = score(forest, seq, i, ann.depth, ann.normals, max_checked=TRUTH_CHECKED)
             except DatasetError as e:
                 raise HTTPException(422, f"cannot score against the truth: {e}") from e
             cached = json.dumps({k: None if np.isnan(v) else v for k, v in asdict(f).items()}).encode()
             ctx.cache.put(key, cached)
         stats["truth"] = json.loads(cached)
     return stats
+
+
+TRUTH_CHECKED = 3000  # pixels checked over their square for the truth score: ≤ 0.3 s, shares within ~1 %
 
 
 def _plain_stats(stats: dict) -> dict:
