@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 
 import numpy as np
 from _scenes import DENSE_VOXEL, dense_root, sample_root, truly_visible
@@ -36,7 +36,7 @@ from wildcross_viewer.annotate.pipeline import DEFAULT_OCCLUSION_SCALE_PX
 from wildcross_viewer.annotate.project import pixels_of, to_images
 from wildcross_viewer.annotate.visibility import gamma_for_scale
 from wildcross_viewer.dataset import open_dataset
-from wildcross_viewer.synth.fidelity import score
+from wildcross_viewer.synth.fidelity import Fidelity, score
 from wildcross_viewer.synth.writer import World, spec_of
 
 
@@ -44,12 +44,8 @@ from wildcross_viewer.synth.writer import World, spec_of
 class Row:
     method: str
     gamma: float | None
-    density: float
-    inlier: float
-    leak: float
-    centre: float
-    normal_deg: float
-    seconds: float
+    mean: Fidelity  # over the frames
+    seconds: float  # median per frame
 
 
 def exact_annotation(root, seq, i: int, voxel: float):
@@ -82,15 +78,13 @@ def run(label, root, frames, runs, voxel) -> list[Row]:
                 ann = annotate_frame(seq, i, params=params, use_cache=False)
                 depth, normals = ann.depth, ann.normals
             times.append(time.perf_counter() - t)
-            f = score(world.forest, seq, i, depth, normals)
-            rows.append((f.density, f.inlier, f.leak, f.centre, f.normal_deg))
-        r = np.nanmean(np.array(rows, dtype=float), axis=0)
-        row = Row(method, gamma, *r, statistics.median(times))
-        out.append(row)
+            rows.append(astuple(score(world.forest, seq, i, depth, normals)))
+        m = Fidelity(*np.nanmean(np.array(rows, dtype=float), axis=0))
+        out.append(Row(method, gamma, m, statistics.median(times)))
         g = "-" if gamma is None and not method.startswith("ghpr") else ("auto" if gamma is None else f"{gamma:g}")
         print(
-            f"{method:16s} {g:>9s} {row.density:8.3f} {row.inlier:7.3f} {row.leak:6.3f} {row.centre:7.3f} "
-            f"{row.normal_deg:8.1f} {row.seconds:7.3f}s"
+            f"{method:16s} {g:>9s} {m.density:8.3f} {m.inlier:7.3f} {m.leak:6.3f} {m.centre:7.3f} "
+            f"{m.normal_deg:8.1f} {out[-1].seconds:7.3f}s"
         )
     return out
 
@@ -99,15 +93,18 @@ def verdict(rows: list[Row], auto_gamma: float) -> None:
     """The issue's target: inlier ≥ 97 % at a density the straightforward reference reaches."""
     ours = next(r for r in rows if r.method == "ghpr" and r.gamma is None)
     refs = [r for r in rows if r.method == "ghpr_reference"]
-    best = max(refs, key=lambda r: r.inlier)
-    denser = [r for r in refs if r.density >= ours.density]
+    best = max(refs, key=lambda r: r.mean.inlier)
+    denser = [r for r in refs if r.mean.density >= ours.mean.density]
     print(
-        f"  ours, auto γ ({auto_gamma:.3g}): inlier {ours.inlier:.3f} at density {ours.density:.3f}; "
-        f"the reference's best inlier {best.inlier:.3f} (γ {best.gamma:g}, density {best.density:.3f})"
+        f"  ours, auto γ ({auto_gamma:.3g}): inlier {ours.mean.inlier:.3f} at density {ours.mean.density:.3f}; "
+        f"the reference's best inlier {best.mean.inlier:.3f} (γ {best.gamma:g}, density {best.mean.density:.3f})"
     )
     if denser:
-        r = max(denser, key=lambda r: r.inlier)
-        print(f"  the reference reaches density {r.density:.3f} ≥ ours at γ {r.gamma:g}, with inlier {r.inlier:.3f}")
+        r = max(denser, key=lambda r: r.mean.inlier)
+        print(
+            f"  the reference reaches density {r.mean.density:.3f} ≥ ours at γ {r.gamma:g}, "
+            f"with inlier {r.mean.inlier:.3f}"
+        )
     else:
         print("  no reference γ here reaches our density")
 

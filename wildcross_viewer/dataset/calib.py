@@ -94,6 +94,12 @@ class Camera:
     def pixel_rays(self) -> NDArray[np.float64]:
         """Unit ray directions (H, W, 3) in the camera frame through every pixel centre."""
         u, v = np.meshgrid(np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64))
+        return self.rays_through(u, v)
+
+    def rays_through(self, u: ArrayLike, v: ArrayLike) -> NDArray[np.float64]:
+        """Unit ray directions (..., 3) in the camera frame through image points (u, v); pixel centres sit
+        at integer coordinates."""
+        u, v = np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64)
         d = np.stack([(u - self.cx) / self.fx, (v - self.cy) / self.fy, np.ones_like(u)], axis=-1)
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 

@@ -151,11 +151,7 @@ def footprint_depths(
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     offsets = (np.arange(samples) + 0.5) / samples - 0.5
     du, dv = (a.ravel() for a in np.meshgrid(offsets, offsets))
-    u = px[:, 0:1] + du
-    v = px[:, 1:2] + dv
-    rays = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones_like(u)], axis=-1)
-    rays = rays.reshape(-1, 3)
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    rays = camera.rays_through(px[:, 0:1] + du, px[:, 1:2] + dv).reshape(-1, 3)
     T = np.asarray(T_world_cam, dtype=np.float64)
     hits = cast(forest, T[:3, 3], rays @ T[:3, :3].T, max_range)
     return hits.t.reshape(px.shape[0], samples * samples)
