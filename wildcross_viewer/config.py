@@ -150,6 +150,11 @@ class Settings(BaseModel):
     response_cache_bytes: int = Field(
         default_factory=_env("response_cache_bytes", 256 * 2**20), ge=0, description="encoded images kept by the API"
     )
+    decoded_cache_bytes: int = Field(
+        default_factory=_env("decoded_cache_bytes", 128 * 2**20),
+        ge=0,
+        description="decoded depth and normal images kept for the pixel readout",
+    )
     annotation_cache_bytes: int = Field(
         default_factory=_env("annotation_cache_bytes", 256 * 2**20),
         ge=0,

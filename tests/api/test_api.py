@@ -14,11 +14,10 @@ import matplotlib.colors as mcolors
 import numpy as np
 import pytest
 
-from tests.utils.server import local_client
+from tests.utils.server import auth, local_client
 from wildcross_viewer.api.app import create_app
 from wildcross_viewer.config import Settings
 from wildcross_viewer.dataset import open_dataset
-from wildcross_viewer.serve import build_app
 
 
 def _png(data: bytes) -> np.ndarray:
@@ -28,23 +27,9 @@ def _png(data: bytes) -> np.ndarray:
 
 
 @pytest.fixture()
-def app(sample_root, tmp_path):
-    return build_app(Settings(root=sample_root, db=f"sqlite:///{tmp_path / 'qa.sqlite3'}"), with_3d=False)
-
-
-@pytest.fixture()
-def client(app):
-    return local_client(app)
-
-
-@pytest.fixture()
 def tokens(app):
     store = app.state.ctx.store
     return {role: store.add_annotator(f"{role}-1", role)[1] for role in ("annotator", "reviewer", "admin")}
-
-
-def auth(token):
-    return {"Authorization": f"Bearer {token}"}
 
 
 @pytest.fixture(scope="module")

@@ -16,26 +16,12 @@ import httpx
 import pytest
 import websockets
 
-from tests.utils.server import InProcessServer, Server, local_client
+from tests.utils.server import InProcessServer, Server, auth, local_client
 from tests.utils.viser_client import PROTOCOL, camera_message, pair
 from wildcross_viewer.cli import main
 from wildcross_viewer.config import Settings
 from wildcross_viewer.qa import QAStore
 from wildcross_viewer.serve import build_app, stop
-
-
-def auth(token: str) -> dict[str, str]:
-    return {"Authorization": f"Bearer {token}"}
-
-
-@pytest.fixture()
-def app(sample_root, tmp_path):
-    return build_app(Settings(root=sample_root, db=f"sqlite:///{tmp_path / 'qa.sqlite3'}"), with_3d=False)
-
-
-@pytest.fixture()
-def client(app):
-    return local_client(app)
 
 
 @pytest.fixture()

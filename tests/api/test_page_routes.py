@@ -9,8 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.utils.server import InProcessServer, local_client
-from tests.utils.viser_client import pair
+from tests.utils.server import InProcessServer, auth, local_client
 from wildcross_viewer.config import Settings
 from wildcross_viewer.dataset import open_dataset
 from wildcross_viewer.render.images import ERROR_LEAK, ERROR_MISS, depth_palette, error_colour
@@ -18,23 +17,9 @@ from wildcross_viewer.serve import build_app, stop
 
 
 @pytest.fixture()
-def app(sample_root, tmp_path):
-    return build_app(Settings(root=sample_root, db=f"sqlite:///{tmp_path / 'qa.sqlite3'}"), with_3d=False)
-
-
-@pytest.fixture()
-def client(app):
-    return local_client(app)
-
-
-@pytest.fixture()
 def tokens(app):
     store = app.state.ctx.store
     return {role: store.add_annotator(f"{role}-1", role)[1] for role in ("annotator", "reviewer")}
-
-
-def auth(token):
-    return {"Authorization": f"Bearer {token}"}
 
 
 @pytest.fixture(scope="module")
@@ -51,16 +36,26 @@ def test_the_pixel_readout_reads_every_source(client, seq):
     assert body["depth"]["shipped"] == pytest.approx(float(depth[v, u]))
     assert body["depth"]["truth"] == pytest.approx(float(truth[v, u]))
     assert body["normal"]["shipped"] == pytest.approx(normals[v, u].tolist(), abs=1e-4)
-    stats = client.get("/api/sequences/V-01/frames/0/annotation/stats?method=ghpr").json()
-    assert stats["pixels_annotated"] > 0
+    raw = client.get("/api/sequences/V-01/frames/0/annotation?method=ghpr&style=raw").content
+    made = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED).astype(np.float64) / 1000
+    vs, us = np.nonzero(made > 0)
+    at = len(vs) // 3
+    r = client.get(f"/api/sequences/V-01/frames/0/pixel?u={us[at]}&v={vs[at]}&method=ghpr").json()
+    assert r["depth"]["on_demand"] == pytest.approx(made[vs[at], us[at]], abs=1e-3), "the picture's own value"
     empty = np.argwhere(depth == 0)[0]
     none = client.get(f"/api/sequences/V-01/frames/0/pixel?u={empty[1]}&v={empty[0]}").json()
     assert none["depth"]["shipped"] is None and none["depth"]["on_demand"] is None, "no method asked: none read"
     assert client.get("/api/sequences/V-01/frames/3/pixel?u=1&v=1").json()["depth"]["truth"] is None
-    for bad in ("u=192&v=0", "u=0&v=144", "u=-1&v=0", "u=a&v=0", "v=3", "u=1&v=1&gamma=0.5", "u=1&v=1&method=nope"):
+    for bad, says in (("u=192&v=0", "outside the 192×144 image"), ("u=0&v=144", "outside the 192×144 image"),
+                      ("u=-1&v=0", "u: Input should be greater than or equal to 0"),
+                      ("u=a&v=0", "u: Input should be a valid integer"), ("v=3", "u: Field required"),
+                      ("u=1&v=1&gamma=0.5", "gamma: Input should be less than 0"),
+                      ("u=1&v=1&method=nope", "nope")):  # fmt: skip
         r = client.get(f"/api/sequences/V-01/frames/0/pixel?{bad}")
         assert r.status_code == 422, (bad, r.text)
-        assert "outside" in r.text or "gamma" in r.text or "method" in r.text or "u" in r.text
+        detail = r.json()["detail"]
+        text = detail if isinstance(detail, str) else "; ".join(f"{d['loc'][-1]}: {d['msg']}" for d in detail)
+        assert says in text, (bad, text)
 
 
 def test_the_error_view_colours_leaks_and_misses(client, seq):
@@ -79,15 +74,17 @@ def test_the_error_view_colours_leaks_and_misses(client, seq):
 
 
 def test_error_colour_by_hand():
-    truth = np.array([[10.0, 10.0, 10.0, 10.0, 0.0]], np.float32)
-    depth = np.array([[10.0, 12.0, 9.5, 0.0, 5.0]], np.float32)
+    truth = np.array([[10.0, 10.0, 10.0, 10.0, 0.0, 70.0, 70.0]], np.float32)
+    depth = np.array([[10.0, 12.0, 9.5, 0.0, 5.0, 70.5, 0.0]], np.float32)
     image, figures = error_colour(depth, truth)
+    assert tuple(image[0, 5]) != ERROR_LEAK, "right beyond 60 m: no leak"
+    assert tuple(image[0, 6]) == (0, 0, 0), "truth beyond 60 m left empty: no miss (annotations stop at 60 m)"
     assert tuple(image[0, 0]) == (200, 200, 200), "right: grey"
     assert tuple(image[0, 1]) == ERROR_LEAK, "20 % behind: a leak"
     assert image[0, 2, 2] > image[0, 2, 0], "5 % nearer: bluish"
     assert tuple(image[0, 3]) == ERROR_MISS, "truth, no depth: a miss"
     assert tuple(image[0, 4]) == ERROR_LEAK, "depth where the truth sees nothing: a leak"
-    assert figures["leak"] == pytest.approx(2 / 4) and figures["miss"] == pytest.approx(1 / 4)
+    assert figures["leak"] == pytest.approx(2 / 5) and figures["miss"] == pytest.approx(1 / 4)
 
 
 def test_the_colour_bar_is_the_palette(client):
@@ -142,22 +139,45 @@ def live(sample_root, tmp_path):
     store = app.state.ctx.store
     token = store.add_annotator("alice", "annotator")[1]
     with InProcessServer(app) as server:
-        yield server, token
+        yield server, token, app.state.ctx.scene
     stop(app)
 
 
 def test_the_pairing_takes_a_new_token_and_settings(live):
     import httpx
 
-    server, token = live
-    p = pair(server.url)
+    server, token, scene = live
+    r = httpx.post(f"{server.url}/api/scene/pair")
+    code, page = r.json()["code"], {"X-WCV-Page": r.json()["page_secret"]}
     with httpx.Client(base_url=server.url, timeout=30) as c:
-        r = c.put(f"/api/scene/{p.code}/token", headers=auth(token))
-        assert r.status_code == 200 and r.json()["name"] == "alice"
-        assert c.put(f"/api/scene/{p.code}/token").json()["name"] is None, "forgotten: reads only"
-        assert c.put(f"/api/scene/{p.code}/token", headers=auth("wrong")).status_code == 401
-        assert c.put("/api/scene/unknown-code-123/token").status_code == 404
+        r = c.put(f"/api/scene/{code}/token", headers={**auth(token), **page})
+        assert r.status_code == 200 and r.json()["name"] == "alice" and scene.hub.token(code) == token
+        assert c.put(f"/api/scene/{code}/token", headers=page).json()["name"] is None, "forgotten: reads only"
+        assert scene.hub.token(code) is None, "the 3D view no longer flags as alice"
+        assert c.put(f"/api/scene/{code}/token", headers={**auth("wrong"), **page}).status_code == 401
+        # The code alone (it travels in URLs) cannot swap whose token the view flags with.
+        for headers in ({}, {"X-WCV-Page": "guess"}):
+            r = c.put(f"/api/scene/{code}/token", headers={**auth(token), **headers})
+            assert r.status_code == 403 and "only the page that paired" in r.json()["detail"]
+        assert scene.hub.token(code) is None
+        assert c.put("/api/scene/unknown-code-123/token", headers=page).status_code == 404
         good = {"method": "ghpr", "gamma": -0.002}
-        assert c.put(f"/api/scene/{p.code}/annotation", json=good).json() == {"views": 0}
+        assert c.put(f"/api/scene/{code}/annotation", json=good).json() == {"views": 0}
         for bad in ({"method": "nope"}, {"method": "ghpr", "gamma": 0.5}, {"method": "x" * 100}, {"gamma": -1}):
-            assert c.put(f"/api/scene/{p.code}/annotation", json=bad).status_code == 422, bad
+            assert c.put(f"/api/scene/{code}/annotation", json=bad).status_code == 422, bad
+
+
+def test_forgetting_works_where_reads_need_a_token(sample_root, tmp_path):
+    """Served beyond loopback (reads need a token), forgetting the token still reaches the 3D view."""
+    app = build_app(Settings(root=sample_root, db=f"sqlite:///{tmp_path / 'qa.db'}", host="0.0.0.0"))
+    try:
+        token = app.state.ctx.store.add_annotator("alice", "annotator")[1]
+        client = local_client(app)
+        r = client.post("/api/scene/pair", headers=auth(token))
+        code, page = r.json()["code"], {"X-WCV-Page": r.json()["page_secret"]}
+        assert app.state.ctx.scene.hub.token(code) == token
+        r = client.put(f"/api/scene/{code}/token", headers=page)
+        assert r.status_code == 200 and r.json()["name"] is None
+        assert app.state.ctx.scene.hub.token(code) is None
+    finally:
+        stop(app)

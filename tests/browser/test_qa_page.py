@@ -10,9 +10,11 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import time
 import uuid
 from dataclasses import dataclass
+from urllib.parse import quote
 
 import cv2
 import httpx
@@ -101,8 +103,11 @@ RECORDER = """() => {
       const mine = [img.dataset.sequence, img.dataset.frame].join('/');
       const src = img.getAttribute('src') || '';
       const srcFrame = (src.match(/frames\\/(\\d+)\\//) || [])[1];
-      if (mine !== want || (src && srcFrame !== img.dataset.frame))
-        window.__mixed.push({ label: want, img: img.id, mine, srcFrame });
+      // what is painted: a shown picture is decoded and is the one its src names (not the previous one)
+      const painted = img.dataset.state !== 'shown'
+        || (img.complete && img.naturalWidth > 0 && img.currentSrc.endsWith(src));
+      if (mine !== want || (src && srcFrame !== img.dataset.frame) || !painted)
+        window.__mixed.push({ label: want, img: img.id, mine, srcFrame, painted });
     }
     if (!window.__stopRecording) requestAnimationFrame(look);
   };
@@ -118,7 +123,9 @@ def test_playing_and_stepping_never_show_mixed_frames(browser, site):
     page.keyboard.press(" ")  # play
     time.sleep(4)
     page.keyboard.press(" ")  # pause
+    wait_until(page, "document.querySelector('#play').getAttribute('aria-label') === 'play'")
     playing_to = shown_frame(page)
+    assert playing_to >= 3, f"playing for 4 s went on to frame {playing_to} only"
     for _ in range(8):  # stepping faster than the panels load
         page.keyboard.press("ArrowRight")
     wait_until(page, f"document.querySelector('#frame-label').dataset.frame === '{playing_to + 8}'")
@@ -219,7 +226,18 @@ def test_reviewers_are_offered_only_what_each_state_allows(browser, site):
         allowed = sorted(a for a, r in RULES.items() if state in r.from_states and "reviewer" in r.who)
         assert offered == allowed, f"{state}: offered {offered}, the life cycle allows {allowed}"
         assert state in row.inner_text(), "the state in words"
+    # A button does what it says, and the row then offers what the new state allows.
+    row = page.locator("#flags tbody tr").filter(has=page.locator("a", has_text=re.compile("^11$")))  # withdrawn
+    row.locator("button", has_text="reopen").click()
+    row.and_(page.locator("tr[data-status=open]")).wait_for()
+    assert sorted(row.locator("td:last-child button").all_inner_texts()) == ["confirm", "fixed", "reject"]
     assert not page.errors
+    # The maker sees only what an owner may do: withdraw their own open flags (editing is the API's).
+    own = open_page(browser, site.server, site.tokens["ann"])
+    wait_until(own, "document.querySelectorAll('#flags tbody tr').length === 5")
+    offered = {r.locator("td:nth-child(3)").inner_text(): sorted(r.locator("td:last-child button").all_inner_texts())
+               for r in own.locator("#flags tbody tr").all()}  # fmt: skip
+    assert offered == {"10": ["withdraw"], "11": ["withdraw"], "12": [], "13": [], "14": []}, offered
     ann.close()
     eve.close()
 
@@ -237,7 +255,10 @@ def test_zoom_and_pan_are_linked_and_the_readout_reads_the_files(browser, site, 
     wait_until(page, "document.querySelector('#img-depth').dataset.state === 'shown'")
     box = page.locator("#img-depth").bounding_box()
     page.mouse.move(box["x"] + (u + 0.5) * box["width"] / w, box["y"] + (v + 0.5) * box["height"] / h)
-    wait_until(page, f"(d => d.u === '{u}' && d.v === '{v}')(document.querySelector('#readout').dataset)")
+    try:
+        wait_until(page, f"(d => d.u === '{u}' && d.v === '{v}')(document.querySelector('#readout').dataset)")
+    except TimeoutError:
+        raise AssertionError(f"no readout of ({u}, {v}); it says {page.inner_text('#readout')!r}") from None
     text = page.inner_text("#readout")
     metres = re.findall(r"(shipped|on demand|truth) ([\d.]+) m", text)
     values = {k: float(x) for k, x in metres}
@@ -250,6 +271,15 @@ def test_zoom_and_pan_are_linked_and_the_readout_reads_the_files(browser, site, 
     # The wheel zooms every panel about the cursor, a drag pans them all, a double-click resets.
     page.mouse.wheel(0, -600)
     wait_until(page, "Number(document.querySelector('#views').dataset.zoom) > 2")
+    # Zoomed in, the readout is of the pixel under the cursor: the one the panels' transform puts there.
+    x, y = box["x"] + 0.55 * box["width"], box["y"] + 0.45 * box["height"]
+    page.mouse.move(x, y)
+    tx, ty, scale = (
+        float(n) for n in re.findall(r"-?[\d.]+", page.evaluate("document.querySelector('#img-depth').style.transform"))
+    )
+    want_u = int(((0.55 - tx / 100) / scale) * w)
+    want_v = int(((0.45 - ty / 100) / scale) * h)
+    wait_until(page, f"(d => d.u === '{want_u}' && d.v === '{want_v}')(document.querySelector('#readout').dataset)")
     transforms = page.evaluate(f"{VISIBLE_IMAGES}.map(i => i.style.transform)")
     assert len(set(transforms)) == 1 and "scale" in transforms[0], transforms
     page.mouse.down()
@@ -392,13 +422,18 @@ def test_undo_withdraws_your_newest_open_flag_even_after_a_reload(browser, site)
     page.locator("#frame-label").click()
     page.keyboard.press("2")
     wait_until(page, "document.querySelector('#frame-flags').textContent.includes('Misaligned')")
+    make_flag(api(site.server, site.tokens["rev"]), 7)  # someone else's, newer: not mine to undo
     page.reload()
     wait_until(page, "document.querySelector('#frame-flags').textContent.includes('Misaligned')")
     page.locator("#frame-label").click()
+    # A held key does not repeat a write: a repeated "u" withdraws nothing.
+    page.evaluate("document.dispatchEvent(new KeyboardEvent('keydown', {key: 'u', repeat: true, bubbles: true}))")
+    time.sleep(0.5)
+    assert {f.status for f in QAStore(site.db, migrate=False).list_flags()[0]} == {"open"}
     page.keyboard.press("u")
     wait_until(page, "document.querySelector('#status').textContent.includes('withdrew your flag')")
     flags, _ = QAStore(site.db, migrate=False).list_flags()
-    assert [f.status for f in flags] == ["withdrawn"]
+    assert sorted((f.created_by_name, f.status) for f in flags) == [("ann", "withdrawn"), ("rev", "open")]
     assert not page.errors
 
 
@@ -452,3 +487,25 @@ def test_links_are_readable_and_there_is_a_favicon(browser, site):
     page.goto(site.server.url + "/eval")
     assert page.get_attribute("link[rel=icon]", "href") == icon
     assert not page.errors
+
+
+def test_a_sequence_named_with_percent_signs_and_a_broken_address_load(browser, sample_root, tmp_path):
+    root = tmp_path / "data"
+    name = "V%2 b"  # a folder may be called anything: the address must carry it encoded
+    shutil.copytree(sample_root / "V-02", root / name)
+    db = f"sqlite:///{tmp_path / 'qa.sqlite3'}"
+    QAStore(db).close()
+    with Server(root, db, extra=["--no-3d"]) as server:
+        for hash_, want in ((f"#{quote(name, safe='')}/3", "3"), ("#%E0%A4%A/2", "0")):
+            page = browser.new_page(viewport=VIEWPORT)
+            errors: list[str] = []
+            page.on("pageerror", lambda e, errors=errors: errors.append(str(e)))
+            page.goto(server.url + "/" + hash_)
+            wait_until(page, f"document.querySelector('#frame-label').dataset.frame === '{want}'")
+            assert page.get_attribute("#frame-label", "data-sequence") == name
+            page.locator("#frame-label").click()
+            page.keyboard.press("ArrowRight")
+            wait_until(page, f"document.querySelector('#frame-label').dataset.frame === '{int(want) + 1}'")
+            assert page.evaluate("location.hash") == f"#{quote(name, safe='')}/{int(want) + 1}"
+            assert not errors, errors
+            page.close()

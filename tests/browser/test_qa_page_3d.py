@@ -112,7 +112,8 @@ def test_the_3d_view_follows_looks_through_shares_gamma_and_keeps_its_token_fres
     page.fill("#gamma", "-0.002")
     page.press("#gamma", "Enter")
     until(lambda: session.panel.explicit_gamma == -0.002, what="the 2D γ in 3D")
-    assert session.panel.g_gamma.value == pytest.approx(np.log10(0.002), abs=0.01)
+    with session.lock:  # the change is complete
+        assert session.panel.g_gamma.value == pytest.approx(np.log10(0.002), abs=0.01)
     with session.lock:
         session.panel.log_gamma = -2.5
         session.panel.explicit_gamma = -(10**-2.5)

@@ -91,3 +91,17 @@ def test_a_copy_with_a_file_for_a_sequence_folder_still_opens(tmp_path):
     write_sequence(tmp_path / "V-01")
     (tmp_path / "notes.txt").write_text("about this copy")
     assert main(["info", str(tmp_path), "--no-map"]) == 0
+
+
+def test_eval_cmpr_on_the_sample_says_which_option_makes_it_run(sample_root, tmp_path, capsys):
+    """The benchmark's CMPR skips each query sequence's first 900 frames: the sample has 107."""
+    out = tmp_path / "silhouette"
+    assert main(["describe", str(sample_root), "--method", "silhouette", "--out", str(out), "--sequence", "V-01",
+                 "--sequence", "V-02"]) == 0  # fmt: skip
+    args = ["eval", "cmpr", str(sample_root), "--query", "V-01", "--database", "V-02", "--no-store",
+            "--query-descriptors", str(out / "frames"), "--database-descriptors", str(out / "submaps")]  # fmt: skip
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "skipping its first 900" in err and "try --skip-first 0" in err and len(err.splitlines()) == 1, err
+    assert main([*args, "--skip-first", "0"]) == 0

@@ -221,3 +221,27 @@ def test_triage_results_upsert_and_the_queue_leaves_out_decided_frames(store, pe
     assert [a.action for a in audit] == ["triage_fine"] and audit[0].actor == "bea"
     with pytest.raises(NotFound):
         store.mark_triage_fine(people["bea"], ds, "V-01", "9.0")
+
+
+def test_a_duplicate_is_refused_even_when_both_arrive_at_once(store, people):
+    """Eight people flag one frame with one reason at the same moment: one flag, seven refusals."""
+    barrier = threading.Barrier(8)
+    outcomes: list[str] = []
+
+    def post(k: int) -> None:
+        who = people["ann"] if k % 2 else people["bea"]
+        barrier.wait()
+        try:
+            store.create_flag(who, _flag(start=12, reason="other"))
+            outcomes.append("created")
+        except Conflict as e:
+            assert "already has an open flag" in str(e) and e.current is not None
+            outcomes.append("refused")
+
+    threads = [threading.Thread(target=post, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(outcomes) == ["created"] + ["refused"] * 7
+    assert store.list_flags(frame=12)[1] == 1

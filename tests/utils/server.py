@@ -95,6 +95,11 @@ class InProcessServer:
         self.stop()
 
 
+def auth(token: str) -> dict[str, str]:
+    """The header a request with ``token`` carries."""
+    return {"Authorization": f"Bearer {token}"}
+
+
 def local_client(app) -> TestClient:
     """FastAPI's test client, talking to the app as a browser on this machine would: its Host is
     127.0.0.1 (the app answers to its own names only)."""

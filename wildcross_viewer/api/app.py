@@ -67,6 +67,7 @@ def create_app(
         store=store,
         annotations=annotations or OnDemand(settings.annotation_cache_bytes),
         cache=ByteLRU(settings.response_cache_bytes, len),
+        decoded=ByteLRU(settings.decoded_cache_bytes, lambda a: int(a.nbytes)),
         flagging=Flagging(dataset, store),
         work=WorkPool(settings.work_threads or None, settings.work_queue),
         truth=truth,

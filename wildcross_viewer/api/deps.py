@@ -32,6 +32,7 @@ class Context:
     store: QAStore
     annotations: OnDemand
     cache: ByteLRU[str, bytes]  # encoded responses (images), shared by all clients
+    decoded: ByteLRU[str, Any]  # decoded frame files (numpy arrays), for the pixel readout
     flagging: Flagging
     work: WorkPool  # expensive requests, bounded
     truth: TruthScorer | None = None  # scores annotations against a synthetic dataset's exact truth

@@ -33,7 +33,7 @@ from pydantic import BaseModel, Field
 from ..annotate import visibility_methods
 from ..evaluation.runs import load_run, retrieval
 from ..lru import ByteLRU
-from ..scene.pairing import PAIR_COOKIE, PAIR_HEADER, PROXY_HEADER
+from ..scene.pairing import PAGE_HEADER, PAIR_COOKIE, PAIR_HEADER, PROXY_HEADER
 from .deps import Context, ContextDep, MaybeActor, reader
 
 if TYPE_CHECKING:
@@ -47,6 +47,7 @@ class Pairing(BaseModel):
     code: str = Field(description="names this tab's pair: load the 3D view from /viser/p/<code>/")
     url: str
     name: str | None = Field(description="whose token the 3D view's 'flag this frame' uses, if any")
+    page_secret: str = Field(description=f"keep it: changing the pair's token needs it (header {PAGE_HEADER})")
 
 
 class Selection(BaseModel):
@@ -99,7 +100,8 @@ def router() -> APIRouter:
         token = request.headers.get("authorization", "").removeprefix("Bearer ").strip() if who else None
         code, secret = scene.hub.new(token, request.client.host if request.client else "")
         response.set_cookie(PAIR_COOKIE, secret, path=f"/viser/p/{code}", httponly=True, samesite="strict")
-        return Pairing(code=code, url=f"/viser/p/{code}/", name=who.name if who else None)
+        name = who.name if who else None
+        return Pairing(code=code, url=f"/viser/p/{code}/", name=name, page_secret=scene.hub.page_secret(code))
 
     # The code is the capability from here on: it was handed out to someone allowed to read, and
     # browsers cannot put a token on an iframe's page, its websocket or an EventSource.
@@ -123,17 +125,21 @@ def router() -> APIRouter:
             raise HTTPException(422, f"unknown method {body.method!r}; known: {', '.join(visibility_methods())}")
         return Shown(views=scene.hub.tell(code, lambda view: view.annotation_from_2d(body.method, body.gamma)))
 
-    @r.put("/api/scene/{code}/token", tags=["scene"], response_model=Pairing, dependencies=[Depends(reader)])
+    @r.put("/api/scene/{code}/token", tags=["scene"], response_model=Pairing)
     def change_token(request: Request, code: CodePath, ctx: ContextDep, who: MaybeActor) -> Pairing:
-        """The 2D page's token changed: its 3D view flags as the new holder (none without a token) and
-        keeps its camera, selection and map: nothing reloads."""
+        """The 2D page's token changed: its 3D view flags as the new holder, or as nobody when no token
+        comes (forgetting always works), and keeps its camera, selection and map: nothing reloads. Only
+        the page that paired may ask: it sends the pairing's page secret (a code alone is not enough)."""
         scene = _scene(ctx)
-        token = request.headers.get("authorization", "").removeprefix("Bearer ").strip() if who else None
-        if not scene.hub.set_token(code, token):
+        if not scene.hub.known(code):
             raise HTTPException(404, "unknown or expired pairing code: pair again")
+        if not scene.hub.page_admits(code, request.headers.get(PAGE_HEADER)):
+            raise HTTPException(403, f"only the page that paired may change its token ({PAGE_HEADER} missing or wrong)")
+        token = request.headers.get("authorization", "").removeprefix("Bearer ").strip() if who else None
+        scene.hub.set_token(code, token)
         name = who.name if who else None
         scene.hub.tell(code, lambda view: view.paired_with(name))
-        return Pairing(code=code, url=f"/viser/p/{code}/", name=name)
+        return Pairing(code=code, url=f"/viser/p/{code}/", name=name, page_secret=scene.hub.page_secret(code))
 
     @r.put("/api/scene/{code}/retrieval", tags=["scene"], response_model=RetrievalShown)
     def show_retrieval(code: CodePath, body: RetrievalRequest, ctx: ContextDep) -> RetrievalShown:

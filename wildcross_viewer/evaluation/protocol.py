@@ -88,7 +88,12 @@ def entries(
         headings = travel_headings(positions)
     stamps = [x.stamp for x in items]
     if not stamps:
-        raise ValueError(f"{seq.name} has no {kind}s to evaluate (after skipping {skip_first}, every {every})")
+        available = len(seq.frames if kind == "frame" else seq.submaps)
+        hint = f": it has {available}; try --skip-first 0" if skip_first else ""
+        raise ValueError(
+            f"{seq.name} has no {kind}s to evaluate after skipping its first {skip_first} and taking every "
+            f"{every}{hint}"
+        )
     vectors = np.zeros((len(stamps), 0), np.float32)
     method = source = ""
     if descriptors is not None:

@@ -316,7 +316,6 @@ class QAStore:
             "source": f.source,
         }
         self._require_reason(f.reason)
-        self._refuse_duplicate(f)
         now = utcnow()
         row = {"id": f.id, **fields, "status": "open", "version": 1, "created_by": actor.id, "created_at": now,
                "updated_at": now}  # fmt: skip
@@ -324,6 +323,7 @@ class QAStore:
         try:
             # The hot path of a busy QA session: plain INSERTs, no ORM, the lock held only for them.
             with self._tx(write=True) as s:
+                self._refuse_duplicate(s, f)  # in the write: two requests at once cannot both pass it
                 conn = s.connection()  # Core statements on the tables: the ORM's bulk path costs more
                 conn.execute(FLAGS.insert(), row)
                 conn.execute(AUDIT.insert(), {"at": now, "actor_id": actor.id, "action": "create", "entity": "flag",
@@ -338,9 +338,14 @@ class QAStore:
             return FlagRecord.model_validate(current), False
         raise Conflict(f"flag id {f.id} is already used by a different flag", _record(current))
 
-    def _refuse_duplicate(self, f: FlagInput) -> None:
+    def _refuse_duplicate(self, s: Session, f: FlagInput) -> None:
         """A Conflict when an open flag of another id already covers these frames with this reason: a
-        second one would be counted twice and reviewed twice. (A retry of the same id is not one.)"""
+        second one would be counted twice and reviewed twice. (A retry of the same id is not one.) Run in
+        the writing transaction: SQLite's writers are one at a time (BEGIN IMMEDIATE); on PostgreSQL a
+        lock on the sequence and reason, held to the commit, makes the check and the insert one step."""
+        if not self.is_sqlite:
+            digest = hashlib.sha1(f"{f.sequence}\0{f.reason}".encode()).digest()
+            s.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": int.from_bytes(digest[:8], "big", signed=True)})
         q = (
             select(Flag, Annotator.name)
             .join(Annotator, Flag.created_by == Annotator.id, isouter=True)
@@ -348,8 +353,7 @@ class QAStore:
                    Flag.frame_start <= f.frame_start, Flag.frame_end >= f.frame_end, Flag.id != f.id)
             .limit(1)
         )  # fmt: skip
-        with self._tx() as s:
-            row = s.execute(q).first()
+        row = s.execute(q).first()
         if row is None:
             return
         flag, name = row

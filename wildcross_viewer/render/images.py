@@ -59,15 +59,17 @@ def error_colour(
     """An annotation's depth against the exact depth at each pixel's centre, as H×W×3 RGB, and its
     shares. Annotated pixels: the signed relative error ``(d - truth) / truth`` (blue nearer, orange
     farther, grey right), and a **leak** in magenta where ``d`` is more than ``ERROR_SPAN`` behind the
-    truth or the truth sees nothing there (a hidden point shown). A **miss**, dark teal, is a pixel whose
-    truth has a surface in range that the annotation left empty. Nothing in either: black."""
+    truth or the truth sees nothing there (a hidden point shown); depth beyond 60 m that agrees with the
+    truth is no leak. A **miss**, dark teal, is a pixel whose truth has a surface within 60 m that the
+    annotation left empty. Nothing in either: black."""
     d = np.asarray(depth_m, dtype=np.float32)
     t = np.asarray(truth_m, dtype=np.float32)
-    annotated, surface = d > 0, (t > 0) & (t <= DEPTH_MAX_M)
-    both = annotated & surface
+    annotated, seen = d > 0, t > 0
+    surface = seen & (t <= DEPTH_MAX_M)  # what an annotation (made to 60 m) should cover
+    both = annotated & seen
     rel = np.zeros_like(d)
     rel[both] = (d[both] - t[both]) / t[both]
-    leak = annotated & (~surface | (rel > ERROR_SPAN))
+    leak = annotated & (~seen | (rel > ERROR_SPAN))
     miss = surface & ~annotated
     out = np.zeros((*d.shape, 3), np.uint8)
     shade = both & ~leak

@@ -35,6 +35,7 @@ if TYPE_CHECKING:
 PAIR_HEADER = "X-WCV-Pair"
 PROXY_HEADER = "X-WCV-Proxy"  # with the scene server's secret: the websocket came through FastAPI
 PAIR_COOKIE = "wcv-pair"
+PAGE_HEADER = "X-WCV-Page"  # with the page's secret: only the page that paired may change the token
 IDLE_TTL = 2 * 3600.0  # seconds an unused code lives with no 3D view attached
 PER_CLIENT = 16  # codes one client address may hold; a new one pushes out its oldest idle one
 MAX_CODES = 4096  # in all
@@ -68,6 +69,7 @@ class PairingHub:
     def __init__(self) -> None:
         self._pairs: OrderedDict[str, Pair] = OrderedDict()  # least recently used first
         self._lock = threading.Lock()
+        self._page_key = secrets.token_bytes(32)
 
     def __len__(self) -> int:
         return len(self._pairs)
@@ -109,6 +111,14 @@ class PairingHub:
         with self._lock:
             pair = self._get(code)
             return pair is not None and secret is not None and hmac.compare_digest(pair.secret, secret)
+
+    def page_secret(self, code: str) -> str:
+        """The secret the 2D page that asked for ``code`` keeps (its JSON answer, never a URL or a
+        cookie): what changing the pair's token needs besides the code."""
+        return hmac.new(self._page_key, code.encode(), "sha256").hexdigest()[:32]
+
+    def page_admits(self, code: str, given: str | None) -> bool:
+        return given is not None and hmac.compare_digest(self.page_secret(code), given)
 
     def known(self, code: str | None) -> bool:
         with self._lock:

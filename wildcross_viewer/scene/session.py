@@ -183,8 +183,9 @@ class Session:
         self.server.hub.publish(self.code, {"type": "annotation", "method": self.panel.method, "gamma": gamma})
 
     def annotation_from_2d(self, method: str, gamma: float | None) -> None:
-        if self.panel is not None and self.panel.set_annotation(method, gamma):
-            self.refresh("annotation")
+        with self.lock:
+            if self.panel is not None and self.panel.set_annotation(method, gamma):
+                self.refresh("annotation")
 
     def paired_with(self, name: str | None) -> None:
         """The 2D page's token changed: "flag this frame" now writes as ``name`` (None: cannot)."""

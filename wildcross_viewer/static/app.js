@@ -2,7 +2,7 @@
 // on demand, and the truth where there is one), read out pixels, flag bad frames, review flags and export
 // releases. Everything goes through the REST API; the 3D view beside it is paired with this tab.
 
-import { $, api, el, fieldError, report, session, setStatus, sig, vocabulary } from "./common.js";
+import { $, api, el, fieldError, frameHash, parseFrameHash, report, session, setStatus, sig, vocabulary } from "./common.js";
 import { FrameSet, applyView, crosshair, pictureFraction, preload, resetView, wireZoom } from "./frames.js";
 import {
   cursorStep, decideByKey, drawMarks, flag, flaggedFrame, initFlags, loadMarks, markCurrent, refreshAll,
@@ -19,8 +19,8 @@ const state = {
   sequences: [],
   seq: null,
   frames: [],
-  target: 0, // the frame asked for
-  shown: 0, // the frame on screen
+  target: 0, // the frame asked for (of state.seq, whose frames are state.frames)
+  view: null, // what is on screen: {seq, frames, i}; set only when a frame's panels are swapped in
   reasons: [],
   vocabulary: null, // the server's names: methods, flag states, decisions, colours
   playing: false,
@@ -68,9 +68,9 @@ async function loadSequences() {
     pick.add(new Option(`${s.name} (${s.frames} frames)`, s.name));
     $("f-sequence").add(new Option(s.name, s.name));
   }
-  const [hashSeq, hashFrame] = decodeURIComponent(location.hash.slice(1)).split("/");
-  const start = state.sequences.find((s) => s.name === hashSeq) ? hashSeq : state.sequences[0]?.name;
-  if (start) await selectSequence(start, Number(hashFrame) || 0);
+  const wanted = parseFrameHash();
+  const start = state.sequences.find((s) => s.name === wanted?.sequence) ? wanted.sequence : state.sequences[0]?.name;
+  if (start) await selectSequence(start, start === wanted?.sequence ? wanted.frame : 0);
 }
 
 async function selectSequence(name, frame = 0, options = {}) {
@@ -89,9 +89,9 @@ async function selectSequence(name, frame = 0, options = {}) {
   if (seq.camera) $("views").style.setProperty("--aspect", `${seq.camera.width} / ${seq.camera.height}`);
   $("truth-fig").hidden = !seq.has_truth;
   $("error-fig").hidden = !seq.has_truth;
-  $("truth-every").textContent = truthEvery();
+  $("truth-every").textContent = truthEvery(frames);
   resetView();
-  drawMarks();
+  drawMarks(); // none until this sequence's are read: never another sequence's
   loadMarks();
   return showFrame(Math.min(frame, frames.length - 1), options);
 }
@@ -99,18 +99,18 @@ async function selectSequence(name, frame = 0, options = {}) {
 const ordinal = (n) => `${n}${[11, 12, 13].includes(n % 100) ? "th" : ({ 1: "st", 2: "nd", 3: "rd" }[n % 10] ?? "th")}`;
 
 // Where the sequence has its exact truth, in words ("truth on every 10th frame").
-function truthEvery() {
-  const have = state.frames.filter((f) => f.files.includes("depth_gt")).map((f) => f.index);
+function truthEvery(frames) {
+  const have = frames.filter((f) => f.files.includes("depth_gt")).map((f) => f.index);
   if (!have.length) return "no truth in this sequence";
-  if (have.length === state.frames.length) return "truth on every frame";
+  if (have.length === frames.length) return "truth on every frame";
   const steps = new Set(have.slice(1).map((x, k) => x - have[k]));
   if (steps.size === 1 && have.length > 1) return `truth on every ${ordinal([...steps][0])} frame`;
-  return `truth on ${have.length} of ${state.frames.length} frames`;
+  return `truth on ${have.length} of ${frames.length} frames`;
 }
 
 // -------------------------------------------------------------------------------------- the panels
-function frameUrl(kind, i, query = "") {
-  return `/api/sequences/${enc(state.seq.name)}/frames/${i}/${kind}${query}`;
+function frameUrl(seq, kind, i, query = "") {
+  return `/api/sequences/${enc(seq.name)}/frames/${i}/${kind}${query}`;
 }
 
 // The on-demand settings as a query, or {error} when γ is not one.
@@ -138,44 +138,44 @@ function usesGamma(method) {
 const errorOfAnnotation = () => $("error-of").value === "annotation";
 
 // The frame's panels that show files (swapped together) and the on-demand ones (filled when made).
-function framePanels(i) {
-  const f = state.frames[i];
-  const has = new Set(f.files);
-  const truthText = `no exact depth for this frame (${truthEvery()})`;
+function framePanels(seq, frames, i) {
+  const has = new Set(frames[i].files);
+  const url = (kind, query = "") => frameUrl(seq, kind, i, query);
+  const truthText = `no exact depth for this frame (${truthEvery(frames)})`;
   const panels = [
-    { img: $("img-rgb"), url: has.has("rgb") ? frameUrl("rgb", i) : null, missing: "no image for this frame" },
-    { img: $("img-depth"), url: has.has("depth") ? frameUrl("depth", i, "?style=color") : null, missing: "no depth for this frame" },
-    { img: $("img-overlay"), url: has.has("depth") ? frameUrl("depth", i, "?style=overlay") : null, missing: "no depth for this frame" },
-    { img: $("img-normals"), url: has.has("normals") ? frameUrl("normals", i, "?style=color") : null, missing: "no normals for this frame" },
+    { img: $("img-rgb"), url: has.has("rgb") ? url("rgb") : null, missing: "no image for this frame" },
+    { img: $("img-depth"), url: has.has("depth") ? url("depth", "?style=color") : null, missing: "no depth for this frame" },
+    { img: $("img-overlay"), url: has.has("depth") ? url("depth", "?style=overlay") : null, missing: "no depth for this frame" },
+    { img: $("img-normals"), url: has.has("normals") ? url("normals", "?style=color") : null, missing: "no normals for this frame" },
   ];
   const pending = [$("img-annotation")];
-  if (state.seq.has_truth) {
-    panels.push({ img: $("img-truth"), url: has.has("depth_gt") ? frameUrl("depth", i, "?style=color&truth=true") : null, missing: truthText });
+  if (seq.has_truth) {
+    panels.push({ img: $("img-truth"), url: has.has("depth_gt") ? url("depth", "?style=color&truth=true") : null, missing: truthText });
     if (!has.has("depth_gt")) panels.push({ img: $("img-error"), url: null, missing: truthText });
     else if (errorOfAnnotation()) pending.push($("img-error"));
-    else panels.push({ img: $("img-error"), url: has.has("depth") ? frameUrl("error", i, "?of=shipped") : null, missing: "no shipped depth for this frame" });
+    else panels.push({ img: $("img-error"), url: has.has("depth") ? url("error", "?of=shipped") : null, missing: "no shipped depth for this frame" });
   }
   return { panels, pending };
 }
 
 async function showFrame(i, { fromScene = false } = {}) {
   if (!state.frames.length) return false;
-  i = Math.max(0, Math.min(i, state.frames.length - 1));
+  const seq = state.seq, frames = state.frames;
+  i = Math.max(0, Math.min(i, frames.length - 1));
   state.target = i;
   $("frame").value = i;
-  const seq = state.seq.name;
-  const { panels, pending } = framePanels(i);
+  const { panels, pending } = framePanels(seq, frames, i);
   const waiting = state.playing ? "on-demand depth is made when playback stops" : "annotating…";
-  const shown = await frameSet.show(seq, i, panels, pending, waiting, () => {
-    const f = state.frames[i];
-    state.shown = i;
+  const shown = await frameSet.show(seq.name, i, panels, pending, waiting, () => {
+    const f = frames[i];
+    state.view = { seq, frames, i };
     const label = $("frame-label");
-    label.textContent = `frame ${i} / ${state.frames.length - 1} · t = ${f.stamp}`;
-    label.dataset.sequence = seq;
+    label.textContent = `frame ${i} / ${frames.length - 1} · t = ${f.stamp}`;
+    label.dataset.sequence = seq.name;
     label.dataset.frame = String(i);
-    $("frame-info").textContent = `${seq} frame ${i}: x ${f.position.map((v) => v.toFixed(1)).join(", ")} m`;
+    $("frame-info").textContent = `${seq.name} frame ${i}: x ${f.position.map((v) => v.toFixed(1)).join(", ")} m`;
     if (!$("range-flag").checked) $("range-start").value = i;
-    history.replaceState(null, "", `#${seq}/${i}`);
+    history.replaceState(null, "", frameHash(seq.name, i));
     if (!state.playing) $("ann-stats").textContent = "annotating…";
     $("error-stats").textContent = ""; // this frame's figures follow its picture
   });
@@ -185,10 +185,10 @@ async function showFrame(i, { fromScene = false } = {}) {
   if (!state.playing) {
     scheduleOnDemand();
     refreshFrameFlags();
-    if (!errorOfAnnotation()) showErrorStats(seq, i, "shipped");
+    if (!errorOfAnnotation()) showErrorStats("shipped");
   }
-  const next = Math.min(state.frames.length - 1, i + 1);
-  preload(framePanels(next).panels.map((p) => p.url));
+  const next = Math.min(frames.length - 1, i + 1);
+  preload(framePanels(seq, frames, next).panels.map((p) => p.url));
   return true;
 }
 
@@ -202,17 +202,18 @@ function scheduleOnDemand() {
 }
 
 async function runOnDemand() {
+  if (!state.view) return;
   const ticket = ++onDemandTicket;
-  const seq = state.seq.name, i = state.shown;
-  const f = state.frames[i];
+  const { seq, frames, i } = state.view;
+  const f = frames[i];
   const img = $("img-annotation");
   const errorImg = $("img-error");
-  const withError = state.seq.has_truth && f.files.includes("depth_gt") && errorOfAnnotation();
+  const withError = seq.has_truth && f.files.includes("depth_gt") && errorOfAnnotation();
   const { q, error } = annotationQuery();
   if (error) {
     fieldError("gamma-error", error);
-    frameSet.failed(img, seq, i, "not annotated: see γ");
-    if (withError) frameSet.failed(errorImg, seq, i, "not annotated: see γ");
+    frameSet.failed(img, seq.name, i, "not annotated: see γ");
+    if (withError) frameSet.failed(errorImg, seq.name, i, "not annotated: see γ");
     $("ann-stats").textContent = "not annotated";
     return;
   }
@@ -220,65 +221,71 @@ async function runOnDemand() {
   // The picture and its figures are asked for together: the server makes the annotation once for both.
   const style = new URLSearchParams(q);
   style.set("style", $("ann-style").value);
-  const jobs = [frameSet.fill(img, seq, i, frameUrl("annotation", i, `?${style}`)), annotationStats(ticket, i, q, f)];
+  const jobs = [frameSet.fill(img, seq.name, i, frameUrl(seq, "annotation", i, `?${style}`)),
+                annotationStats(ticket, seq, frames, i, q)];
   if (withError) {
     const eq = new URLSearchParams(q);
     eq.set("of", "annotation");
-    jobs.push(frameSet.fill(errorImg, seq, i, frameUrl("error", i, `?${eq}`)));
-    jobs.push(showErrorStats(seq, i, "annotation", q));
+    jobs.push(frameSet.fill(errorImg, seq.name, i, frameUrl(seq, "error", i, `?${eq}`)));
+    jobs.push(showErrorStats("annotation", q));
   }
-  const [picture] = await Promise.allSettled(jobs);
+  const [picture, figures] = await Promise.allSettled(jobs);
   if (ticket !== onDemandTicket) return;
   if (picture.status === "rejected") {
     const message = picture.reason.message;
     const aboutGamma = /gamma|γ/i.test(message);
     fieldError("gamma-error", aboutGamma ? message : "");
-    frameSet.failed(img, seq, i, `not annotated: ${aboutGamma ? "see γ" : message}`);
+    frameSet.failed(img, seq.name, i, `not annotated: ${aboutGamma ? "see γ" : message}`);
     $("ann-stats").textContent = `annotation failed: ${message}`;
   } else {
     fieldError("gamma-error", ""); // the next good request clears it
+    if (figures.status === "fulfilled" && figures.value) $("ann-stats").textContent = figures.value;
   }
 }
 
-async function annotationStats(ticket, i, q, f) {
-  for (let attempt = 0; attempt < 5; attempt++) {
+// The annotation's figures in words (or why there are none); a busy server is asked again as it said.
+async function annotationStats(ticket, seq, frames, i, q) {
+  for (let attempt = 0; ; attempt++) {
     try {
-      const stats = await api(frameUrl("annotation/stats", i, `?${q}`));
-      if (ticket === onDemandTicket) $("ann-stats").textContent = statsText(stats, f);
-      return;
+      const stats = await api(frameUrl(seq, "annotation/stats", i, `?${q}`));
+      return statsText(stats, seq, frames, i);
     } catch (err) {
-      if (err.status !== 503 || ticket !== onDemandTicket) return; // the picture's failure says why
-      await new Promise((done) => setTimeout(done, 500 * (attempt + 1))); // busy: come back, as it said
+      if (err.status !== 503 || attempt >= 4 || ticket !== onDemandTicket) return `no figures: ${err.message}`;
+      await new Promise((done) => setTimeout(done, 500 * (attempt + 1)));
     }
   }
 }
 
-function statsText(s, f) {
+function statsText(s, seq, frames, i) {
   const ms = Math.round(1000 * (s.seconds?.total ?? 0));
   const pct = (x) => (x == null ? "–" : `${(100 * x).toFixed(1)} %`);
   const truth = s.truth
     ? ` · vs truth: inlier ${pct(s.truth.inlier)}, leak ${pct(s.truth.leak)}`
-    : state.seq.has_truth && !f.files.includes("depth_gt") ? ` · no truth score here (${truthEvery()})` : "";
+    : seq.has_truth && !frames[i].files.includes("depth_gt") ? ` · no truth score here (${truthEvery(frames)})` : "";
   return `${s.pixels_annotated} px · ${s.points_visible}/${s.points_in ?? 0} points visible · γ ${Number(s.gamma).toPrecision(2)} · ${ms} ms${truth}`;
 }
 
-async function showErrorStats(seq, i, of, q = new URLSearchParams()) {
+// The error view's figures for the shown frame; dropped when the frame or the setting changed meanwhile.
+let errorTicket = 0;
+async function showErrorStats(of, q = new URLSearchParams()) {
+  const ticket = ++errorTicket;
   const box = $("error-stats");
-  const f = state.frames[i];
-  if (!state.seq.has_truth || !f.files.includes("depth_gt")) {
+  const { seq, frames, i } = state.view;
+  if (!seq.has_truth || !frames[i].files.includes("depth_gt")) {
     box.textContent = "";
     return;
   }
   const query = new URLSearchParams(q);
   query.set("of", of);
+  let text;
   try {
-    const s = await api(frameUrl("error/stats", i, `?${query}`));
-    if (seq !== state.seq.name || i !== state.shown) return;
+    const s = await api(frameUrl(seq, "error/stats", i, `?${query}`));
     const pct = (x) => (x == null ? "–" : `${sig(100 * x, 2)} %`);
-    box.textContent = `leaks ${pct(s.leak)} of the annotated pixels · misses ${pct(s.miss)} of the truth's surface · median |error| ${pct(s.median_abs_rel)}`;
+    text = `leaks ${pct(s.leak)} of the annotated pixels · misses ${pct(s.miss)} of the truth's surface · median |error| ${pct(s.median_abs_rel)}`;
   } catch (err) {
-    box.textContent = `no figures: ${err.message}`;
+    text = `no figures: ${err.message}`;
   }
+  if (ticket === errorTicket && state.view.seq === seq && state.view.i === i) box.textContent = text;
 }
 
 for (const id of ["method", "ann-style", "gamma"]) {
@@ -288,15 +295,15 @@ for (const id of ["method", "ann-style", "gamma"]) {
     runOnDemand().catch(report);
   });
 }
-$("error-of").addEventListener("change", () => showFrame(state.shown));
+$("error-of").addEventListener("change", () => { if (state.view) showFrame(state.view.i); });
 
 // ---------------------------------------------------------------------------------- readout
 let readoutWanted = null;
 let readoutBusy = false;
 
 function onPoint(e, viewport) {
-  if (!state.seq || !state.seq.camera) return;
-  const { width, height } = state.seq.camera;
+  if (!state.view || !state.view.seq.camera) return;
+  const { width, height } = state.view.seq.camera;
   const at = e ? pictureFraction(e, viewport) : null;
   if (!at) {
     crosshair(null);
@@ -305,7 +312,7 @@ function onPoint(e, viewport) {
   const u = Math.min(width - 1, Math.floor(at.px * width));
   const v = Math.min(height - 1, Math.floor(at.py * height));
   crosshair(u, v, width, height);
-  readoutWanted = { u, v, seq: state.seq.name, i: state.shown };
+  readoutWanted = { u, v, seq: state.view.seq, i: state.view.i };
   if (!readoutBusy) readNext();
 }
 
@@ -317,11 +324,16 @@ async function readNext() {
       readoutWanted = null;
       const q = new URLSearchParams({ u, v });
       const { q: ann } = annotationQuery();
-      if (ann) for (const [k, val] of ann) q.set(k, val);
+      if (ann && !state.playing) for (const [k, val] of ann) q.set(k, val); // while playing: the files only
       try {
-        const r = await api(`/api/sequences/${enc(seq)}/frames/${i}/pixel?${q}`);
+        const r = await api(frameUrl(seq, "pixel", i, `?${q}`));
         showReadout(r, seq, i);
       } catch (err) {
+        if (err.status === 503) { // busy: the same pixel again in a moment, unless the pointer moved on
+          await new Promise((done) => setTimeout(done, 300));
+          readoutWanted ??= { u, v, seq, i };
+          continue;
+        }
         $("readout").textContent = `pixel (${u}, ${v}): ${err.message}`;
       }
     }
@@ -334,12 +346,12 @@ function showReadout(r, seq, i) {
   const m = (x) => (x == null ? "–" : `${sig(x, 4)} m`);
   const n = (x) => (x == null ? "–" : `(${x.map((c) => c.toFixed(2)).join(", ")})`);
   const box = $("readout");
-  const parts = [`${seq} ${i} · pixel (${r.u}, ${r.v})`, `depth: shipped ${m(r.depth.shipped)} · on demand ${m(r.depth.on_demand)}`];
-  if (state.seq.has_truth) parts[1] += ` · truth ${m(r.depth.truth)}`;
-  parts.push(`normal: shipped ${n(r.normal.shipped)} · on demand ${n(r.normal.on_demand)}${state.seq.has_truth ? ` · truth ${n(r.normal.truth)}` : ""}`);
+  const parts = [`${seq.name} ${i} · pixel (${r.u}, ${r.v})`, `depth: shipped ${m(r.depth.shipped)} · on demand ${m(r.depth.on_demand)}`];
+  if (seq.has_truth) parts[1] += ` · truth ${m(r.depth.truth)}`;
+  parts.push(`normal: shipped ${n(r.normal.shipped)} · on demand ${n(r.normal.on_demand)}${seq.has_truth ? ` · truth ${n(r.normal.truth)}` : ""}`);
   box.textContent = parts.join("  |  ");
   box.classList.remove("muted");
-  Object.assign(box.dataset, { u: r.u, v: r.v, frame: i, sequence: seq });
+  Object.assign(box.dataset, { u: r.u, v: r.v, frame: i, sequence: seq.name });
 }
 
 // ------------------------------------------------------------------------------------- playback
@@ -348,32 +360,40 @@ function step(delta) {
   showFrame(state.target + delta).catch(report);
 }
 
+let playGeneration = 0; // each play has its own loop: a pause and a quick play again never run two
+
 async function togglePlay() {
   if (state.playing) {
-    state.playing = false;
+    stopPlaying();
     return;
   }
+  const mine = ++playGeneration;
   state.playing = true;
   $("play").textContent = "❚❚";
   $("play").setAttribute("aria-label", "pause");
   const t0 = performance.now();
   let count = 0;
   try {
-    while (state.playing && state.target < state.frames.length - 1) {
+    while (mine === playGeneration && state.target < state.frames.length - 1) {
       const start = performance.now();
       if (await showFrame(state.target + 1)) count++;
       const spent = performance.now() - start;
       if (spent < PLAY_MIN_MS) await new Promise((done) => setTimeout(done, PLAY_MIN_MS - spent));
-      $("play-rate").textContent = `${(count / ((performance.now() - t0) / 1000)).toFixed(1)} frames/s`;
+      if (mine === playGeneration) $("play-rate").textContent = `${(count / ((performance.now() - t0) / 1000)).toFixed(1)} frames/s`;
     }
   } catch (err) {
     report(err);
   }
+  if (mine === playGeneration) stopPlaying(); // it reached the last frame
+}
+
+function stopPlaying() {
+  playGeneration++;
   state.playing = false;
   $("play").textContent = "▶";
   $("play").setAttribute("aria-label", "play");
-  $("play-rate").textContent += count ? " (last play)" : "";
-  await showFrame(state.target); // the frame it stopped on gets its on-demand depth and flags
+  if ($("play-rate").textContent && !$("play-rate").textContent.endsWith("(last play)")) $("play-rate").textContent += " (last play)";
+  showFrame(state.target).catch(report); // the frame it stopped on gets its on-demand depth and flags
 }
 
 $("sequence").addEventListener("change", (e) => selectSequence(e.target.value).catch(report));
@@ -397,7 +417,7 @@ async function pairScene() {
     return report(err);
   }
   const events = new EventSource(`/api/scene/${pairing.code}/events`);
-  state.scene = { code: pairing.code, events, connected: false, sending: false, again: false };
+  state.scene = { code: pairing.code, page: pairing.page_secret, events, connected: false, sending: false, again: false };
   events.addEventListener("connected", () => {
     state.scene.connected = true;
     $("scene-status").textContent = "connected";
@@ -416,7 +436,7 @@ async function pairScene() {
 // One selection request at a time; while one is out, only the newest frame is sent after it.
 async function sendSelection() {
   const scene = state.scene;
-  if (!scene || !state.seq) return;
+  if (!scene || !state.view) return;
   if (scene.sending) {
     scene.again = true;
     return;
@@ -425,7 +445,8 @@ async function sendSelection() {
   try {
     do {
       scene.again = false;
-      await api(`/api/scene/${scene.code}/selection`, { method: "PUT", body: { sequence: state.seq.name, frame: state.shown } });
+      const { seq, i } = state.view;
+      await api(`/api/scene/${scene.code}/selection`, { method: "PUT", body: { sequence: seq.name, frame: i } });
     } while (scene.again);
   } catch (err) {
     $("scene-status").textContent = `not following: ${err.message}`;
@@ -454,11 +475,13 @@ function fromSceneAnnotation({ method, gamma }) {
   runOnDemand().catch(report);
 }
 
-// The token changed: the 3D view flags as the new holder from now on; nothing reloads.
+// The token changed: the 3D view flags as the new holder from now on, or as nobody when this page has no
+// good token (a refused one is not passed on); nothing reloads.
 async function shareToken() {
   if (!state.scene) return pairScene();
   try {
-    const out = await api(`/api/scene/${state.scene.code}/token`, { method: "PUT" });
+    const out = await api(`/api/scene/${state.scene.code}/token`, { method: "PUT", auth: Boolean(state.me),
+                                                                  headers: { "X-WCV-Page": state.scene.page } });
     $("scene-status").textContent = out.name ? `connected · flags as ${out.name}` : "connected · reads only";
   } catch (err) {
     if (err.status === 404) return pairScene(); // the code expired: a new pair
@@ -507,26 +530,28 @@ async function loadVocabulary() {
 }
 
 // ---------------------------------------------------------------------------------------- keyboard
-shortcut(["ArrowRight"], "→", "next frame", () => step(1));
-shortcut(["ArrowLeft"], "←", "previous frame", () => step(-1));
+// Held down, only the keys that move repeat; one that writes acts once per press.
+const REPEATS = true;
+shortcut(["ArrowRight"], "→", "next frame", () => step(1), REPEATS);
+shortcut(["ArrowLeft"], "←", "previous frame", () => step(-1), REPEATS);
 shortcut([" "], "space", "play / pause", () => { togglePlay(); });
-shortcut(["n"], "n", "next flagged frame", () => jumpFlagged(1));
-shortcut(["p"], "p", "previous flagged frame", () => jumpFlagged(-1));
+shortcut(["n"], "n", "next flagged frame", () => jumpFlagged(1), REPEATS);
+shortcut(["p"], "p", "previous flagged frame", () => jumpFlagged(-1), REPEATS);
 shortcut(["1", "2", "3", "4", "5", "6", "7", "8", "9"], "1–9", "flag this frame with the reason of that number", (e) => {
   const r = state.reasons.find((x) => x.shortcut === Number(e.key));
   if (!r) return false;
   flag(r.code);
 });
 shortcut(["u", "Ctrl+z"], "u", "undo: withdraw your newest open flag", () => { undo(); });
-shortcut(["j"], "j", "next flag in the table (and its frame)", () => cursorStep(1));
-shortcut(["k"], "k", "previous flag in the table", () => cursorStep(-1));
+shortcut(["j"], "j", "next flag in the table (and its frame)", () => cursorStep(1), REPEATS);
+shortcut(["k"], "k", "previous flag in the table", () => cursorStep(-1), REPEATS);
 shortcut(["x"], "x", "select the table's current flag", () => toggleSelected());
 shortcut(["c"], "c", "confirm the selected flags (or the current one)", () => { decideByKey("confirm"); });
 shortcut(["r"], "r", "reject them", () => { decideByKey("reject"); });
 shortcut(["f"], "f", "mark them fixed", () => { decideByKey("fixed"); });
 shortcut(["0"], "0", "reset zoom and pan", () => resetView());
-shortcut(["]"], "]", "next suspect (triage)", () => stepSuspect(1));
-shortcut(["["], "[", "previous suspect", () => stepSuspect(-1));
+shortcut(["]"], "]", "next suspect (triage)", () => stepSuspect(1), REPEATS);
+shortcut(["["], "[", "previous suspect", () => stepSuspect(-1), REPEATS);
 shortcut(["b"], "b", "flag the suspect (bad)", () => { flagCurrent(); });
 shortcut(["g"], "g", "the suspect looks fine", () => { fineCurrent(); });
 listen();
@@ -539,9 +564,10 @@ function jumpFlagged(delta) {
 }
 
 window.addEventListener("hashchange", () => {
-  const [seq, frame] = decodeURIComponent(location.hash.slice(1)).split("/");
-  if (state.seq && seq === state.seq.name) showFrame(Number(frame) || 0).catch(report);
-  else if (state.sequences.some((s) => s.name === seq)) selectSequence(seq, Number(frame) || 0).catch(report);
+  const wanted = parseFrameHash();
+  if (!wanted) return;
+  if (state.seq && wanted.sequence === state.seq.name) showFrame(wanted.frame).catch(report);
+  else if (state.sequences.some((s) => s.name === wanted.sequence)) selectSequence(wanted.sequence, wanted.frame).catch(report);
 });
 window.addEventListener("resize", applyView);
 document.addEventListener("wcv-flags-changed", () => refreshAll().catch(report)); // flagged from the triage

@@ -17,9 +17,9 @@ export function setStatus(message, kind = "") {
   el.className = kind;
 }
 
-export async function api(path, { method = "GET", body, raw = false } = {}) {
-  const headers = {};
-  if (session.token) headers.Authorization = `Bearer ${session.token}`;
+export async function api(path, { method = "GET", body, raw = false, auth = true, headers: extra = {} } = {}) {
+  const headers = { ...extra };
+  if (auth && session.token) headers.Authorization = `Bearer ${session.token}`;
   if (body !== undefined) headers["Content-Type"] = "application/json";
   let response;
   try {
@@ -70,10 +70,11 @@ export function formatDuration(seconds) {
   const exact = Math.abs(seconds);
   if (exact < 10) return `${sign}${exact.toFixed(1)} s`;
   const s = Math.round(exact);
-  const [d, h, m, r] = [Math.floor(s / 86400), Math.floor(s / 3600) % 24, Math.floor(s / 60) % 60, s % 60];
-  const parts = d >= 2 ? [[d, "d"], [h, "h"]] // two units at most: the larger ones say enough
-    : s >= 3600 ? [[Math.floor(s / 3600), "h"], [Math.round((s % 3600) / 60), "min"]]
-    : s >= 60 ? [[m, "min"], [r, "s"]] : [[s, "s"]];
+  const minutes = Math.round(exact / 60), hours = Math.round(exact / 3600);
+  // two units at most, each rounded as a whole (never "1 h 60 min"): the larger ones say enough
+  const parts = hours >= 48 ? [[Math.floor(hours / 24), "d"], [hours % 24, "h"]]
+    : minutes >= 60 ? [[Math.floor(minutes / 60), "h"], [minutes % 60, "min"]]
+    : s >= 60 ? [[Math.floor(s / 60), "min"], [s % 60, "s"]] : [[s, "s"]];
   return sign + parts.filter(([n], k) => k === 0 || n).map(([n, unit]) => `${n} ${unit}`).join(" ");
 }
 
@@ -83,6 +84,23 @@ export function sig(x, digits = 3) {
   if (x === 0) return "0";
   const places = Math.max(0, digits - 1 - Math.floor(Math.log10(Math.abs(x))));
   return x.toFixed(Math.min(places, 6));
+}
+
+// The address's "#SEQUENCE/FRAME" (the sequence encoded: a folder's name may hold any character), and back;
+// null when the address holds no such thing.
+export function frameHash(sequence, frame) {
+  return `#${encodeURIComponent(sequence)}/${frame}`;
+}
+
+export function parseFrameHash(hash = location.hash) {
+  const raw = hash.slice(1);
+  const cut = raw.lastIndexOf("/");
+  if (cut < 0) return null;
+  try {
+    return { sequence: decodeURIComponent(raw.slice(0, cut)), frame: Math.max(0, Number(raw.slice(cut + 1)) || 0) };
+  } catch (_) {
+    return null; // not percent-encoded properly: as if there were none
+  }
 }
 
 // The names the server defines (visibility methods, run kinds, metrics, flag states): read once from

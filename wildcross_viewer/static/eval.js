@@ -247,7 +247,7 @@ function queryCard(item) {
         `Δt ${formatDuration(x.time_gap_s)} · heading ${degrees(x.heading_diff_deg)}`)));
   }
   if (item.nearest_index !== null && item.nearest_index !== undefined) {
-    const db = item.retrieved[0]?.sequence ?? state.run.database;
+    const db = state.run.database; // one sequence: the one the nearest place was looked for in
     card.append(el("figure", { class: "thumb nearest-thumb", "data-nearest": item.nearest_index },
       el("img", { src: thumbUrl(dbKind, db, item.nearest_index), alt: "the true nearest place", loading: "lazy" }),
       el("figcaption", {}, `true nearest place: ${db} ${dbKind} ${item.nearest_index}`, el("br"),

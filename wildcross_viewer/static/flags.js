@@ -6,6 +6,7 @@
 import { $, api, el, fieldError, setStatus, uuid } from "./common.js";
 
 let ctx = null; // {state, selectSequence, showFrame}: what the page gives this module
+const HISTORIES = 10; // audit histories read per frame shown
 
 export function initFlags(pageContext) {
   ctx = pageContext;
@@ -26,6 +27,9 @@ export function allowedActions(flag) {
   )).map((rule) => rule.action);
 }
 
+// Whether flag ``f`` covers the frame on screen (``view``: {seq, i}).
+const covers = (f, view) => Boolean(view && f.sequence === view.seq.name && f.frame_start <= view.i && view.i <= f.frame_end);
+
 function statusBadge(status) {
   return el("span", { class: `status st-${status}`, "data-status": status }, status);
 }
@@ -36,11 +40,12 @@ export async function flag(reasonCode) {
   fieldError("flag-error", "");
   if (!s.me) return fieldError("flag-error", "flagging needs a token: paste yours above");
   const reason = s.reasons.find((r) => r.code === reasonCode);
-  let start = s.shown;
-  if ($("range-flag").checked) start = Math.min(Number($("range-start").value) || 0, s.shown);
-  const end = Math.max(start, s.shown);
-  const what = `${s.seq.name} frame${start === end ? ` ${start}` : `s ${start}–${end}`}`;
-  const body = { id: uuid(), sequence: s.seq.name, frame_start: start, frame_end: end, reason: reasonCode,
+  if (!s.view) return;
+  const { seq, i } = s.view; // the frame on screen, whatever is loading
+  const from = $("range-flag").checked ? Math.max(0, Number($("range-start").value) || 0) : i;
+  const start = Math.min(from, i), end = Math.max(from, i); // a range either way from the start frame
+  const what = `${seq.name} frame${start === end ? ` ${start}` : `s ${start}–${end}`}`;
+  const body = { id: uuid(), sequence: seq.name, frame_start: start, frame_end: end, reason: reasonCode,
                  note: $("note").value };
   setStatus(`flagging ${what}…`);
   for (let attempt = 0; ; attempt++) { // the id makes a retry safe: the server stores it once
@@ -88,23 +93,24 @@ export async function refreshAll() {
 // ----------------------------------------------------------------------------- this frame's flags
 export async function refreshFrameFlags() {
   const s = st();
-  if (!s.seq) return;
-  const seq = s.seq.name, i = s.shown;
+  if (!s.view) return;
+  const seq = s.view.seq.name, i = s.view.i;
   let page;
   try {
     page = await api(`/api/flags?sequence=${encodeURIComponent(seq)}&frame=${i}&limit=50`);
   } catch (err) {
     return fieldError("flags-error", `could not read this frame's flags: ${err.message}`);
   }
-  if (seq !== s.seq.name || i !== s.shown) return;
+  if (seq !== s.view.seq.name || i !== s.view.i) return;
   const list = $("frame-flags");
   list.replaceChildren();
   if (!page.flags.length) list.append(el("li", { class: "muted" }, "none"));
-  for (const f of page.flags) {
+  for (const [k, f] of page.flags.entries()) {
     const span = f.frame_start === f.frame_end ? "" : ` (frames ${framesText(f)})`;
     const hist = el("div", { class: "history" });
     list.append(el("li", { "data-flag": f.id }, statusBadge(f.status), ` ${reasonLabel(f.reason_code)}${span}`,
       el("span", { class: "muted" }, ` · ${f.created_by_name ?? "?"}`), f.note ? ` — ${f.note}` : null, hist));
+    if (k >= HISTORIES) continue; // the newest flags' histories only: a frame with many costs no more
     api(`/api/audit?entity_id=${f.id}&limit=20`).then((entries) => {
       hist.textContent = entries
         .map((e) => `${when(e.at)} ${e.actor ?? "?"}: ${e.action}${e.after?.decision ? ` (${e.after.decision})` : ""}`)
@@ -164,20 +170,20 @@ export function markCurrent() {
   const s = st();
   for (const row of $("flags").querySelectorAll("tbody tr")) {
     const f = table.flags.find((x) => x.id === row.dataset.flag);
-    row.classList.toggle("current", Boolean(f && s.seq && f.sequence === s.seq.name && f.frame_start <= s.shown && s.shown <= f.frame_end));
+    row.classList.toggle("current", Boolean(f && covers(f, s.view)));
   }
 }
 
 function flagRow(f, k) {
   const s = st();
-  const current = s.seq && f.sequence === s.seq.name && f.frame_start <= s.shown && s.shown <= f.frame_end;
+  const current = covers(f, s.view);
   const link = el("a", { href: `#${encodeURIComponent(f.sequence)}/${f.frame_start}`, onclick: (e) => {
     e.preventDefault();
     moveCursor(k);
   } }, framesText(f));
   const box = el("input", { type: "checkbox", "aria-label": "select", checked: table.selected.has(f.id) || null,
     onchange: (e) => { if (e.target.checked) table.selected.add(f.id); else table.selected.delete(f.id); showBulk(); } });
-  const actions = el("td", { class: "actions" }, ...allowedActions(f).map((action) =>
+  const actions = el("td", { class: "actions" }, ...allowedActions(f).filter((a) => a !== "edit").map((action) =>
     el("button", { "data-action": action, onclick: () => decide([f], action) }, action)));
   const classes = [current ? "current" : "", k === table.cursor ? "cursor" : ""].filter(Boolean).join(" ");
   return el("tr", { class: classes || null, "data-flag": f.id, "data-status": f.status },
@@ -192,7 +198,7 @@ function showBulk() {
   $("bulk-count").textContent = n ? `${n} selected` : "none selected";
   $("select-all").checked = n > 0 && n === table.flags.length;
   const chosen = table.flags.filter((f) => table.selected.has(f.id));
-  const possible = [...new Set(chosen.flatMap(allowedActions))];
+  const possible = [...new Set(chosen.flatMap(allowedActions))].filter((a) => a !== "edit");
   $("bulk-actions").replaceChildren(...possible.map((action) => {
     const able = chosen.filter((f) => allowedActions(f).includes(action));
     return el("button", { "data-bulk": action, onclick: () => decide(able, action) }, `${action} ${able.length}`);
@@ -300,7 +306,8 @@ export function drawMarks() {
   const s = st();
   const box = $("flag-marks");
   const last = Math.max(1, s.frames.length - 1);
-  box.replaceChildren(...marks.flags.map((f) => el("span", {
+  const mine = s.seq && marks.sequence === s.seq.name ? marks.flags : []; // never another sequence's
+  box.replaceChildren(...mine.map((f) => el("span", {
     class: `mark st-${f.status}`, "data-status": f.status, "data-frame": f.frame_start, "data-end": f.frame_end,
     title: `${reasonLabel(f.reason_code)} · ${f.status} · frame ${framesText(f)}`,
     style: { left: `${(f.frame_start / last) * 100}%`, width: `max(3px, ${((f.frame_end - f.frame_start) / last) * 100}%)` },
@@ -310,8 +317,10 @@ export function drawMarks() {
 // The next (or previous) frame that starts a flag, after (before) the shown one.
 export function flaggedFrame(delta) {
   const s = st();
-  const starts = [...new Set(marks.flags.map((f) => f.frame_start))].sort((a, b) => a - b);
-  const pick = delta > 0 ? starts.find((i) => i > s.shown) : starts.reverse().find((i) => i < s.shown);
+  const mine = s.seq && marks.sequence === s.seq.name ? marks.flags : [];
+  const starts = [...new Set(mine.map((f) => f.frame_start))].sort((a, b) => a - b);
+  const at = s.view ? s.view.i : 0;
+  const pick = delta > 0 ? starts.find((i) => i > at) : starts.reverse().find((i) => i < at);
   return pick ?? null;
 }
 

@@ -12,7 +12,7 @@ const kept = [];
 
 // Load and decode a picture off screen. When it fails, ask the server why (a 503 means busy: wait and try
 // again, as its Retry-After says).
-async function load(url, tries = 4) {
+async function load(url, stale = () => false, tries = 4) {
   for (let attempt = 0; ; attempt++) {
     const img = new Image();
     img.src = url;
@@ -22,8 +22,9 @@ async function load(url, tries = 4) {
       await img.decode();
       return img;
     } catch (_) {
+      if (stale()) throw new Error("no longer wanted");
       const why = await explain(url);
-      if (why.status === 503 && attempt < tries) {
+      if (why.status === 503 && attempt < tries && !stale()) {
         await new Promise((done) => setTimeout(done, 250 * (attempt + 1)));
         continue;
       }
@@ -89,10 +90,12 @@ export class FrameSet {
   // shown, false when a newer call came first (then nothing of this one is shown).
   async show(sequence, frame, panels, pending, pendingText, swap) {
     const ticket = ++this.ticket;
-    const results = await Promise.allSettled(panels.map((p) => (p.url ? load(p.url) : Promise.resolve(null))));
+    const stale = () => ticket !== this.ticket; // a newer frame was asked for: stop trying for this one
+    const results = await Promise.allSettled(panels.map((p) => (p.url ? load(p.url, stale) : Promise.resolve(null))));
     if (ticket !== this.ticket) return false;
     panels.forEach((p, k) => {
       const ok = results[k].status === "fulfilled";
+      p.img.dataset.want = "";
       if (p.url && ok) {
         setPicture(p.img, p.url);
         mark(p.img, sequence, frame, "shown");
@@ -102,6 +105,7 @@ export class FrameSet {
       }
     });
     for (const img of pending) {
+      img.dataset.want = "";
       setPicture(img, null, pendingText);
       mark(img, sequence, frame, "pending");
     }
@@ -109,18 +113,21 @@ export class FrameSet {
     return true;
   }
 
-  // An on-demand picture arrived: shown only if the panel is still on that frame.
+  // An on-demand picture: shown only if the panel still wants it (the same frame, and no newer setting
+  // of method, γ or style asked for another picture meanwhile).
   async fill(img, sequence, frame, url) {
+    img.dataset.want = url;
+    const wanted = () => img.dataset.want === url && img.dataset.sequence === sequence && img.dataset.frame === String(frame);
     try {
-      await load(url);
+      await load(url, () => !wanted());
     } catch (err) {
-      if (img.dataset.sequence === sequence && img.dataset.frame === String(frame)) {
+      if (wanted()) {
         setPicture(img, null, err.message);
         img.dataset.state = "failed";
       }
       throw err;
     }
-    if (img.dataset.sequence !== sequence || img.dataset.frame !== String(frame)) return false;
+    if (!wanted()) return false;
     setPicture(img, url);
     img.dataset.state = "shown";
     return true;
@@ -128,6 +135,7 @@ export class FrameSet {
 
   failed(img, sequence, frame, text) {
     if (img.dataset.sequence === sequence && img.dataset.frame === String(frame)) {
+      img.dataset.want = "";
       setPicture(img, null, text);
       img.dataset.state = "failed";
     }
@@ -173,18 +181,21 @@ export function pictureFraction(e, viewport) {
 
 export function wireZoom(onPoint) {
   let drag = null;
+  let pointer = null; // the last pointer position: finer than a wheel event's whole pixels
   for (const vp of document.querySelectorAll(".viewport")) {
     vp.addEventListener("wheel", (e) => {
       e.preventDefault();
       const r = vp.getBoundingClientRect();
-      const fx = (e.clientX - r.left) / r.width, fy = (e.clientY - r.top) / r.height;
+      const near = pointer && Math.abs(pointer.clientX - e.clientX) <= 1 && Math.abs(pointer.clientY - e.clientY) <= 1;
+      const at = near ? pointer : e;
+      const fx = (at.clientX - r.left) / r.width, fy = (at.clientY - r.top) / r.height;
       const before = view.scale;
       view.scale = Math.min(MAX_SCALE, Math.max(1, before * Math.exp(-e.deltaY * 0.002)));
       const k = view.scale / before; // keep the picture's point under the cursor in place
       view.x = fx - (fx - view.x) * k;
       view.y = fy - (fy - view.y) * k;
       applyView();
-      onPoint(e, vp);
+      onPoint(at, vp);
     }, { passive: false });
     vp.addEventListener("pointerdown", (e) => {
       if (e.button !== 0) return;
@@ -192,6 +203,7 @@ export function wireZoom(onPoint) {
       vp.setPointerCapture(e.pointerId);
     });
     vp.addEventListener("pointermove", (e) => {
+      pointer = { clientX: e.clientX, clientY: e.clientY };
       if (drag && drag.vp === vp) {
         const r = vp.getBoundingClientRect();
         view.x += (e.clientX - drag.x) / r.width;

@@ -7,8 +7,8 @@ import { $, el } from "./common.js";
 // not for it now (then the key does what it would have done).
 const shortcuts = [];
 
-export function shortcut(keys, shown, what, run) {
-  shortcuts.push({ keys, shown, what, run });
+export function shortcut(keys, shown, what, run, repeats = false) {
+  shortcuts.push({ keys, shown, what, run, repeats });
 }
 
 const TEXT_TYPES = new Set(["text", "password", "number", "search", "email", "url", "tel", ""]);
@@ -25,7 +25,12 @@ function onKey(e) {
   if (e.ctrlKey && e.key !== "z") return;
   const key = e.ctrlKey ? `Ctrl+${e.key}` : e.key;
   const hit = shortcuts.find((s) => s.keys.includes(key));
-  if (!hit || hit.run(e) === false) return; // false: the shortcut does not apply now
+  if (!hit) return;
+  if (e.repeat && !hit.repeats) { // a held key that writes (a flag, a decision, an undo) acts once
+    e.preventDefault();
+    return;
+  }
+  if (hit.run(e) === false) return; // false: the shortcut does not apply now
   e.preventDefault(); // the slider must not move by itself, nor a focused button click on space
   e.stopPropagation();
 }

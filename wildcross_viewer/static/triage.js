@@ -5,7 +5,7 @@
 // (#SEQ/FRAME, which the page keeps) and shows a frame by setting it, which the page follows.
 // Keys (in the page's one table, keys.js): ] next suspect · [ previous · b flag it (bad) · g looks fine.
 
-import { api, el, report, setStatus, svg, uuid } from "./common.js";
+import { api, el, frameHash, parseFrameHash, report, setStatus, svg, uuid } from "./common.js";
 
 const triage = {
   info: null, // /api/triage: threshold, signals
@@ -20,12 +20,11 @@ const triage = {
 };
 
 function here() {
-  const [sequence, frame] = decodeURIComponent(location.hash.slice(1)).split("/");
-  return { sequence, frame: Number(frame) || 0 };
+  return parseFrameHash() ?? { sequence: undefined, frame: 0 };
 }
 
 function show(item) {
-  if (item && item.frame !== null) location.hash = `#${item.sequence}/${item.frame}`; // the page follows
+  if (item && item.frame !== null) location.hash = frameHash(item.sequence, item.frame); // the page follows
 }
 
 function signalLabel(name) {
@@ -139,7 +138,13 @@ export async function drawScoreStrip(element, sequence) {
   if (!sequence) return element.replaceChildren();
   const strip = await api(`/api/triage/sequences/${encodeURIComponent(sequence)}/scores`);
   triage.strip = strip;
-  const n = Math.max(1, (strip.frames.at(-1) ?? 0) + 1);
+  if (!strip.frames.length) { // nothing to draw: say so, no empty plot
+    element.replaceChildren(el("span", { class: "muted" }, "no triage scores for this sequence"));
+    return;
+  }
+  // as wide as the page's slider: the sequence's frames, not only those scored
+  const frames = Number(document.getElementById("frame")?.max ?? 0) + 1;
+  const n = Math.max(1, frames, (strip.frames.at(-1) ?? 0) + 1);
   const bars = strip.frames.map((f, k) => svg("rect", {
     x: f, y: 20 * (1 - strip.scores[k]), width: 1, height: Math.max(0.5, 20 * strip.scores[k]),
     class: strip.scores[k] >= strip.threshold ? "over" : "under", "data-frame": f,
@@ -150,10 +155,10 @@ export async function drawScoreStrip(element, sequence) {
                             "aria-label": `suspect score along ${sequence}`, onclick: (e) => {
     const box = plot.getBoundingClientRect();
     const f = Math.floor(((e.clientX - box.left) / box.width) * n);
-    location.hash = `#${sequence}/${Math.max(0, Math.min(n - 1, f))}`;
+    location.hash = frameHash(sequence, Math.max(0, Math.min(n - 1, f)));
   } }, ...bars, line, cursor);
   element.replaceChildren(plot, el("span", { class: "muted" },
-    strip.frames.length ? `suspect score (${strip.frames.length} frames scored; line: ${strip.threshold.toFixed(2)})` : "no triage scores for this sequence"));
+    `suspect score (${strip.frames.length} frames scored; line: ${strip.threshold.toFixed(2)})`));
 }
 
 function moveCursor() {

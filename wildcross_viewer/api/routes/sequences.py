@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
@@ -313,8 +314,10 @@ async def frame_pixel(
     def load(kind: FileKind) -> np.ndarray | None:
         if not seq.has_file(kind, i):
             return None
-        image = {"depth": seq.load_depth, "normals": seq.load_normals, "depth_gt": seq.load_depth_gt,
-                 "normals_gt": seq.load_normals_gt}[kind](i)  # fmt: skip
+        decode = {"depth": seq.load_depth, "normals": seq.load_normals, "depth_gt": seq.load_depth_gt,
+                  "normals_gt": seq.load_normals_gt}[kind]  # fmt: skip
+        # decoded once: a pointer moving over a frame asks for many of its pixels
+        image = ctx.decoded.get_or_make(f"{kind}|{seq.path}|{i}|{_file_version(seq, kind, i)}", lambda: decode(i))
         if not (v < image.shape[0] and u < image.shape[1]):
             raise HTTPException(422, f"pixel ({u}, {v}) is outside the {image.shape[1]}×{image.shape[0]} image")
         return image
@@ -345,21 +348,38 @@ async def frame_pixel(
     return await ctx.work.run(read)
 
 
-ErrorOfQuery = Annotated[schemas.ErrorOf, Query(description="the shipped depth, or the on-demand annotation")]
+@dataclass(frozen=True)
+class ErrorOf:
+    """What the error view compares with the truth: the shipped depth, or an on-demand annotation."""
+
+    of: schemas.ErrorOf
+    params: AnnotationParams | None  # the annotation's, when ``of`` is one
+
+
+def _error_of(
+    of: Annotated[schemas.ErrorOf, Query(description="the shipped depth, or the on-demand annotation")] = "annotation",
+    method: MethodQuery = "ghpr",
+    gamma: GammaQuery = None,
+    max_range: RangeQuery = 60.0,
+) -> ErrorOf:
+    return ErrorOf(of, _params(method, gamma, max_range) if of == "annotation" else None)
+
+
+ErrorOfDep = Annotated[ErrorOf, Depends(_error_of)]
 
 
 def _error(
-    ctx: Context, seq: Sequence, i: int, of: schemas.ErrorOf, method: str, gamma: float | None, max_range: float
+    ctx: Context, seq: Sequence, i: int, what: ErrorOf
 ) -> tuple[str, Callable[[], tuple[np.ndarray, dict[str, float | None]]]]:
     """The error view's cache key and its maker, for both of its routes."""
     _frame_index(seq, i)
     if not seq.has_file("depth_gt", i):
         raise HTTPException(404, f"{seq.name} frame {i} has no exact depth to compare with")
-    params = _params(method, gamma, max_range) if of == "annotation" else None
+    params = what.params
     if params is None and not seq.has_file("depth", i):
         raise HTTPException(404, f"{seq.name} frame {i} has no shipped depth")
     of_version = str(params) if params is not None else _file_version(seq, "depth", i)
-    key = f"error|{seq.path}|{i}|{_file_version(seq, 'depth_gt', i)}|{of}|{of_version}"
+    key = f"error|{seq.path}|{i}|{_file_version(seq, 'depth_gt', i)}|{what.of}|{of_version}"
 
     def make() -> tuple[np.ndarray, dict[str, float | None]]:
         depth = _annotate(ctx, seq, i, params).depth if params is not None else seq.load_depth(i)
@@ -369,35 +389,19 @@ def _error(
 
 
 @router.get("/{name}/frames/{i}/error", responses=IMAGE_RESPONSES, response_class=Response)
-async def frame_error(
-    request: Request,
-    i: int,
-    seq: SequenceDep,
-    ctx: ContextDep,
-    of: ErrorOfQuery = "annotation",
-    method: MethodQuery = "ghpr",
-    gamma: GammaQuery = None,
-    max_range: RangeQuery = 60.0,
-) -> Response:
+async def frame_error(request: Request, i: int, seq: SequenceDep, ctx: ContextDep, what: ErrorOfDep) -> Response:
     """On frames with exact depth (the synthetic sample's every n-th frame), the shipped or on-demand
     depth against it: the signed relative error (blue nearer, grey right, orange farther, over ±10 %),
-    leaks (more than 10 % behind the truth) magenta, misses (truth in range, no depth) dark teal."""
-    key, make = _error(ctx, seq, i, of, method, gamma, max_range)
+    leaks (more than 10 % behind the truth, or depth where it sees nothing) magenta, misses (truth within
+    60 m, no depth) dark teal."""
+    key, make = _error(ctx, seq, i, what)
     return await _cached(request, ctx, key, "image/png", lambda: encode(make()[0]))
 
 
 @router.get("/{name}/frames/{i}/error/stats", response_model=schemas.ErrorStats)
-async def frame_error_stats(
-    i: int,
-    seq: SequenceDep,
-    ctx: ContextDep,
-    of: ErrorOfQuery = "annotation",
-    method: MethodQuery = "ghpr",
-    gamma: GammaQuery = None,
-    max_range: RangeQuery = 60.0,
-) -> schemas.ErrorStats:
+async def frame_error_stats(i: int, seq: SequenceDep, ctx: ContextDep, what: ErrorOfDep) -> schemas.ErrorStats:
     """The error view's figures."""
-    key, make = _error(ctx, seq, i, of, method, gamma, max_range)
+    key, make = _error(ctx, seq, i, what)
 
     def figures() -> bytes:
         return schemas.ErrorStats(**make()[1]).model_dump_json().encode()
