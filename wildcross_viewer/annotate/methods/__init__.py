@@ -9,14 +9,13 @@ method is a new module in this package.
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+from ...registry import Registry
 
 BoolArray = NDArray[np.bool_]
 
@@ -46,28 +45,15 @@ class VisibilityMethod:
     order: int = 100  # where it is listed (lower first)
 
 
-_REGISTRY: dict[str, VisibilityMethod] = {}
-_LOCK = threading.Lock()
-_discovered = False
-
-
-def register(method: VisibilityMethod) -> VisibilityMethod:
-    """Add a method (each module of this package calls it once, at import)."""
-    if method.name in _REGISTRY and _REGISTRY[method.name] is not method:
-        raise ValueError(f"two visibility methods are called {method.name!r}")
-    _REGISTRY[method.name] = method
-    return method
+_METHODS: Registry[VisibilityMethod] = Registry(
+    __name__, __path__, "visibility methods", lambda m: m.name, lambda m: (m.order, m.name)
+)
+register = _METHODS.register  # each module of this package calls it once, at import
 
 
 def visibility_methods() -> dict[str, VisibilityMethod]:
     """Every registered method by name, in listing order."""
-    global _discovered
-    with _LOCK:
-        if not _discovered:
-            for info in pkgutil.iter_modules(__path__):
-                importlib.import_module(f"{__name__}.{info.name}")
-            _discovered = True
-    return dict(sorted(_REGISTRY.items(), key=lambda kv: (kv[1].order, kv[0])))
+    return _METHODS.entries()
 
 
 def get_method(name: str) -> VisibilityMethod:

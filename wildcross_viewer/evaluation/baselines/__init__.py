@@ -9,13 +9,12 @@ command line and the README's tables read :func:`baselines`.
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from ...registry import Registry
 
 if TYPE_CHECKING:  # only types: listing the baselines (the command line does) stays light
     import numpy as np
@@ -45,27 +44,13 @@ class Baseline:
         return (q,) if q == db else (q, db)
 
 
-_REGISTRY: dict[str, Baseline] = {}
-_LOCK = threading.Lock()
-_discovered = False
-
-
-def register(baseline: Baseline) -> Baseline:
-    if baseline.name in _REGISTRY and _REGISTRY[baseline.name] is not baseline:
-        raise ValueError(f"two baselines are called {baseline.name!r}")
-    _REGISTRY[baseline.name] = baseline
-    return baseline
+_BASELINES: Registry[Baseline] = Registry(__name__, __path__, "baselines", lambda b: b.name)
+register = _BASELINES.register  # each module of this package calls it once, at import
 
 
 def baselines() -> dict[str, Baseline]:
     """Every registered baseline by name."""
-    global _discovered
-    with _LOCK:
-        if not _discovered:
-            for info in pkgutil.iter_modules(__path__):
-                importlib.import_module(f"{__name__}.{info.name}")
-            _discovered = True
-    return dict(sorted(_REGISTRY.items()))
+    return _BASELINES.entries()
 
 
 def get_baseline(name: str) -> Baseline:

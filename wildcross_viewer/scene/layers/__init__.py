@@ -9,11 +9,10 @@ changed). Each module registers its class with :func:`register`; sessions and th
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-import threading
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any, ClassVar
+
+from ...registry import Registry
 
 if TYPE_CHECKING:
     from ..session import Session
@@ -49,24 +48,10 @@ class Layer:
             h.remove()
 
 
-_REGISTRY: dict[str, type[Layer]] = {}
-_LOCK = threading.Lock()
-_discovered = False
-
-
-def register(cls: type[Layer]) -> type[Layer]:
-    if cls.key in _REGISTRY and _REGISTRY[cls.key] is not cls:
-        raise ValueError(f"two 3D layers are called {cls.key!r}")
-    _REGISTRY[cls.key] = cls
-    return cls
+_LAYERS: Registry[type[Layer]] = Registry(__name__, __path__, "3D layers", lambda c: c.key, lambda c: (c.order, c.key))
+register = _LAYERS.register  # each module of this package decorates its class with it
 
 
 def layer_classes() -> list[type[Layer]]:
     """Every registered layer, in listing order."""
-    global _discovered
-    with _LOCK:
-        if not _discovered:
-            for info in pkgutil.iter_modules(__path__):
-                importlib.import_module(f"{__name__}.{info.name}")
-            _discovered = True
-    return sorted(_REGISTRY.values(), key=lambda c: (c.order, c.key))
+    return list(_LAYERS.entries().values())
