@@ -105,3 +105,11 @@ def test_eval_cmpr_on_the_sample_says_which_option_makes_it_run(sample_root, tmp
     err = capsys.readouterr().err.strip()
     assert "skipping its first 900" in err and "try --skip-first 0" in err and len(err.splitlines()) == 1, err
     assert main([*args, "--skip-first", "0"]) == 0
+
+
+def test_serve_refuses_to_start_without_its_pages(sample_root, tmp_path, monkeypatch, capsys):
+    """An installation that lost its web pages would answer 404 to every page while saying "open …"."""
+    monkeypatch.setenv("WILDCROSS_STATIC", str(tmp_path / "no-pages"))
+    assert main(["serve", str(sample_root), "--db", str(tmp_path / "qa.db"), "--no-3d"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "has no web pages" in err and "reinstall" in err and len(err.splitlines()) == 1, err
