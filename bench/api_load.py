@@ -106,17 +106,20 @@ def main() -> None:
 
         headers = {"Authorization": f"Bearer {token}"}
 
-        # Each write a frame and reason of its own: a second open flag with one reason is refused (409).
+        # Each write a frame and reason of its own: a second open flag with one reason is refused (409),
+        # so the writes spread over every sequence's frames and stop before they run out.
         reasons = [r["code"] for r in httpx.get(f"{server.url}/api/reasons", timeout=30).json()]
-        targets = [(i, r) for r in reasons for i in range(frames)]
+        sequences = httpx.get(f"{server.url}/api/sequences", timeout=30).json()
+        targets = [(s["name"], i, r) for r in reasons for s in sequences for i in range(s["frames"])]
+        per_client = min(args.requests, len(targets) // args.clients)
         numbers = itertools.count()
 
         def write(client, k, n):
-            frame, reason = targets[next(numbers) % len(targets)]
-            body = {"id": str(uuid.uuid4()), "sequence": "V-01", "frame_start": frame, "reason": reason}
+            sequence, frame, reason = targets[next(numbers)]
+            body = {"id": str(uuid.uuid4()), "sequence": sequence, "frame_start": frame, "reason": reason}
             return client.post("/api/flags", json=body, headers=headers).status_code == 201
 
-        report("flag write (acknowledged)", *load(server.url, args.clients, args.requests, args.seconds, write))
+        report("flag write (acknowledged)", *load(server.url, args.clients, per_client, args.seconds, write))
 
 
 if __name__ == "__main__":
