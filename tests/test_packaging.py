@@ -66,6 +66,7 @@ def test_the_package_list_is_what_is_there():
     assert tool["package-dir"] == {"wildcross_viewer.static": "static"} and (REPO / "static" / "__init__.py").is_file()
 
 
+@pytest.mark.slow
 def test_without_a_dataset_it_says_how_to_get_one(installed, tmp_path):
     for command in (["info"], ["serve"]):
         r = _run(installed, *command, cwd=tmp_path)

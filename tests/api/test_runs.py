@@ -92,6 +92,7 @@ def test_the_eval_page_is_served(client):
     assert r.status_code == 200 and "/static/eval.js" in r.text
 
 
+@pytest.mark.slow
 def test_a_query_is_drawn_in_the_paired_3d_view(sample_root, evaluation_runs, tmp_path):
     folder, ids = evaluation_runs
     rid = ids[("lpr", "inter", "V-02")]

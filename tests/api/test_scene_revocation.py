@@ -39,6 +39,7 @@ async def _ready(ws) -> None:
                 return
 
 
+@pytest.mark.slow
 def test_revoking_a_token_ends_the_3d_view_it_opened(closed_server):
     srv, db = closed_server
     store = srv.app.state.ctx.store

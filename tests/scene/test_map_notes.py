@@ -7,6 +7,7 @@ import shutil
 import time
 
 import numpy as np
+import pytest
 import websockets
 
 from tests.utils.patience import PATIENCE_S
@@ -17,6 +18,7 @@ from wildcross_viewer.scene.session import READY_NODE
 from wildcross_viewer.serve import build_app, stop
 
 
+@pytest.mark.slow
 def test_the_panel_names_the_submap_the_map_left_points_of(sample_root, tmp_path):
     root = tmp_path / "copy"
     shutil.copytree(sample_root, root)

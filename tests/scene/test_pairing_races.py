@@ -32,6 +32,7 @@ def served(sample_root, tmp_path):
     stop(app)
 
 
+@pytest.mark.slow
 def test_the_page_s_requests_never_fail_while_its_views_come_and_go(served, caplog):
     srv, scene = served
     p = pair(srv.url)

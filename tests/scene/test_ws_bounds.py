@@ -107,6 +107,7 @@ def test_a_gui_update_of_anything_but_a_value_closes_the_view(served):
     assert said is not None and said.code == 1008 and "value" in said.reason
 
 
+@pytest.mark.slow
 def test_a_message_larger_than_the_view_sends_is_refused_unread(sample_root, tmp_path):
     """One 300 MB message peaked the server at +870 MB: now anything over the cap is refused from its
     frame header by serve's uvicorn, never assembled (the bridge refuses it too)."""
@@ -150,6 +151,7 @@ def test_a_message_larger_than_the_view_sends_is_refused_unread(sample_root, tmp
     assert grew < 16 * 2**20, f"a 64 MB message grew the server by {grew / 2**20:.0f} MB"
 
 
+@pytest.mark.slow
 def test_a_click_flood_costs_one_update_and_ends_with_its_sender(served):
     """Clicks on a trajectory's poses and on "next frame", as fast as a page can send them, then gone:
     the newest wins (a handful of updates, not one per click), and nothing of it runs after the view
@@ -233,6 +235,7 @@ def test_views_opened_at_once_cannot_pass_the_cap(sample_root, tmp_path):
         stop(app)
 
 
+@pytest.mark.slow
 def test_each_app_has_its_own_cap(sample_root, tmp_path):
     """The count was a class attribute: one app's open views counted against another's cap."""
     apps = [build_app(Settings(root=sample_root, db=f"sqlite:///{tmp_path / f'{k}.db'}", max_3d_clients=1))
