@@ -14,7 +14,7 @@ from wildcross_viewer.annotate.normals import map_normals, normals_path
 from wildcross_viewer.annotate.truth import TruthScore
 from wildcross_viewer.dataset import GlobalMap, MapSource, build_global_map, open_dataset
 from wildcross_viewer.dataset import io as wio
-from wildcross_viewer.synth.fidelity import score
+from wildcross_viewer.synth.fidelity import ForestScorer, score
 from wildcross_viewer.synth.render import footprint_depths
 from wildcross_viewer.synth.writer import World, spec_of
 
@@ -181,6 +181,24 @@ def test_truth_score_from_a_sample_of_pixels(ds, forest):
     assert full.leak > 0.2 and full.inlier < 0.8
     assert abs(part.inlier - full.inlier) < 0.03 and abs(part.leak - full.leak) < 0.03
     assert part.centre == full.centre and part.density == full.density
+
+
+def test_a_server_s_score_casts_each_pixel_s_rays_once(ds, forest):
+    """Dragging γ scores many annotations of one frame: the rays a pixel needs are cast once and kept, and
+    the scores are those made from freshly cast rays."""
+    seq = ds["V-01"]
+    scorer = ForestScorer(forest, checked=10**6)
+    a, b = (annotate_frame(seq, 10, gamma=g) for g in (-0.002, -0.0025))
+    assert scorer.score(seq, 10, a.depth, a.normals) == score(forest, seq, 10, a.depth, a.normals)
+    once = scorer.cast.nbytes
+    assert once > 0
+    assert scorer.score(seq, 10, a.depth, a.normals) == score(forest, seq, 10, a.depth, a.normals)
+    assert scorer.cast.nbytes == once, "the same annotation again: nothing cast again"
+    assert scorer.score(seq, 10, b.depth, b.normals) == score(forest, seq, 10, b.depth, b.normals)
+    assert once <= scorer.cast.nbytes < 1.5 * once, "a neighbouring γ: only the pixels it adds are cast"
+    small = ForestScorer(forest, checked=10**6, cache_bytes=1)  # a bound below one frame's: nothing kept
+    assert small.score(seq, 10, b.depth, b.normals) == score(forest, seq, 10, b.depth, b.normals)
+    assert small.cast.nbytes == 0
 
 
 def test_annotation_images_stats_and_cache(ds):
