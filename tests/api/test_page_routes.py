@@ -108,7 +108,7 @@ def test_undo_finds_your_newest_open_flag_and_duplicates_are_refused(client, tok
     # The same frame and reason again: refused, naming the flag that is there; a retry of the same id is not.
     again = {"id": str(uuid.uuid4()), "sequence": "V-01", "frame_start": 2, "reason": "other"}
     r = client.post("/api/flags", json=again, headers=auth(tokens["reviewer"]))
-    assert r.status_code == 409 and "already has an open flag" in r.json()["detail"]
+    assert r.status_code == 409 and "already has an open flag “Other”" in r.json()["detail"], r.text  # its label
     assert r.json()["current"]["id"] == ids[1]
     retry = {"id": ids[1], "sequence": "V-01", "frame_start": 2, "reason": "other", "note": "n"}
     assert client.post("/api/flags", json=retry, headers=auth(tokens["annotator"])).status_code == 200

@@ -232,8 +232,9 @@ class QAStore(JobsPart, ExchangePart):
             digest = hashlib.sha1(f"{sequence}\0{reason}".encode()).digest()
             s.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": int.from_bytes(digest[:8], "big", signed=True)})
         q = (
-            select(Flag, Annotator.name)
+            select(Flag, Annotator.name, Reason.label)
             .join(Annotator, Flag.created_by == Annotator.id, isouter=True)
+            .join(Reason, Flag.reason_code == Reason.code, isouter=True)
             .where(Flag.sequence == sequence, Flag.reason_code == reason, Flag.status == "open",
                    Flag.frame_start <= start, Flag.frame_end >= end, Flag.id != flag_id)
             .limit(1)
@@ -241,10 +242,10 @@ class QAStore(JobsPart, ExchangePart):
         row = s.execute(q).first()
         if row is None:
             return
-        flag, name = row
+        flag, name, label = row
         frames = f"frame {start}" if start == end else f"frames {start}–{end}"
-        raise Conflict(
-            f"{sequence} {frames} already has an open flag with reason {reason!r} (by {name or '?'}, {flag.id})",
+        raise Conflict(  # the reason as people read it (the page shows this message as it is)
+            f"{sequence} {frames} already has an open flag “{label or reason}” (by {name or '?'}, {flag.id})",
             FlagRecord.model_validate({**flag.as_dict(), "created_by_name": name}),
         )
 
