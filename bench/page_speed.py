@@ -25,6 +25,7 @@ Timing is taken in the page (performance.now()); the machine is shared, so run i
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
 import sys
 import tempfile
@@ -105,6 +106,14 @@ GAMMA = r"""() => {
   requestAnimationFrame(watch);
 }"""
 
+# Gaps between the page's animation frames: a frame the browser takes long to make (the 3D view's redraw
+# in software WebGL shares the page's renderer) delays everything the page shows.
+FRAMES = """() => {
+  window.__frames = [];
+  const tick = (now) => { window.__frames.push(now); if (!window.__stopFrames) requestAnimationFrame(tick); };
+  requestAnimationFrame(tick);
+}"""
+
 MIXED = """() => {
   window.__mixed = 0;
   const look = () => {
@@ -145,9 +154,10 @@ def first_paint(browser, url: str) -> tuple[float, float]:
     page = browser.new_page(viewport={"width": 1440, "height": 900})
     page.goto(url)
     wait_until(page, "performance.getEntriesByName('wcv-first-frame').length > 0", timeout=180)
-    fcp = page.evaluate(
-        "performance.getEntriesByType('paint').find(e => e.name === 'first-contentful-paint')?.startTime ?? -1"
-    )
+    # The paint entry is delivered once the frame is presented, which can be after the mark above.
+    contentful = "performance.getEntriesByType('paint').find(e => e.name === 'first-contentful-paint')"
+    wait_until(page, f"Boolean({contentful})", timeout=60)
+    fcp = page.evaluate(f"{contentful}.startTime")
     frame = page.evaluate("performance.getEntriesByName('wcv-first-frame')[0].startTime")
     page.close()
     return fcp, frame
@@ -216,11 +226,16 @@ def main() -> None:
               f"  (target p95 ≤ 50 ms; {len(scrub)} moves; full RGB panels loaded meanwhile: {rested})")  # fmt: skip
         wait_until(page, "document.querySelector('#img-annotation').dataset.state === 'shown'", timeout=60)
         page.evaluate(PROBE)
+        page.evaluate(FRAMES)
         page.locator("#frame-label").click()
         for k in range(args.steps):
             page.keyboard.press("ArrowRight")
             wait_until(page, f"(s => s && s.annotated !== null)(window.__steps[{k}])", timeout=30)
             time.sleep(0.1)
+        page.evaluate("window.__stopFrames = true")
+        ticks = page.evaluate("window.__frames")
+        gaps = [b - a for a, b in itertools.pairwise(ticks)]
+        long = [g for g in gaps if g > 50]
         steps = page.evaluate("window.__steps")
         shown = [s["shown"] for s in steps]
         annotated = [s["annotated"] for s in steps]
@@ -228,6 +243,9 @@ def main() -> None:
               f"  (target p95 ≤ 100 ms; {len(shown)} steps)")  # fmt: skip
         print(f"on-demand annotation          p50 {statistics.median(annotated):6.1f} ms"
               f"  p95 {pct(annotated, 95):6.1f} ms  (target p95 ≤ 600 ms)")  # fmt: skip
+        print(f"page frames during the steps  {len(gaps)} frames, {len(long)} longer than 50 ms"
+              + (f" (median of those {statistics.median(long):.0f} ms: what the browser spent making one)" if long
+                 else ""))  # fmt: skip
 
         start = int(page.get_attribute("#frame-label", "data-frame"))
         page.evaluate(MIXED)
