@@ -116,6 +116,27 @@ def test_unbounded_fields_have_caps(client, app):
     assert client.post("/api/reasons", json=reason, headers=auth(admin)).status_code == 422
 
 
+def test_a_nul_character_is_refused_by_name_on_either_store(sample_root, db_url):
+    """PostgreSQL's text cannot hold NUL: a note, a name or a query with one was a 500 there. Refused up
+    front on both stores, naming the field, and nothing is written."""
+    app = build_app(Settings(root=sample_root, db=db_url), with_3d=False)
+    client = local_client(app)
+    store = app.state.ctx.store
+    admin = store.add_annotator("adm", "admin")[1]
+    body = {"id": str(uuid.uuid4()), "sequence": "V-01", "frame_start": 3, "reason": "other", "note": "a\x00b"}
+    r = client.post("/api/flags", json=body, headers=auth(admin))
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "note"], r.text
+    assert "NUL" in r.json()["detail"][0]["msg"]
+    job = {"name": "j", "sequence": "V-01", "frame_start": 0, "frame_end": 3, "assignees": ["a\x00"]}
+    assert client.post("/api/jobs", json=job, headers=auth(admin)).status_code == 422
+    r = client.get("/api/flags?sequence=V-01%00", headers=auth(admin))
+    assert r.status_code == 400 and "NUL" in r.json()["detail"]
+    assert store.list_flags()[1] == 0
+    body["note"] = "fine"
+    assert client.post("/api/flags", json=body, headers=auth(admin)).status_code == 201
+    store.close()
+
+
 # --------------------------------------------------------------------------------------- item 12
 def test_health_without_a_token_tells_the_status_only(sample_root, tmp_path):
     closed = local_client(build_app(Settings(root=sample_root, db=f"sqlite:///{tmp_path / 'q.db'}", host="0.0.0.0"),

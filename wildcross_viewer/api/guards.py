@@ -3,7 +3,8 @@
 - :class:`SecurityHeaders` (outermost, so the refusals below carry them too): a Content-Security-Policy on
   every response (no inline script on our pages), ``nosniff``, no referrer.
 - :class:`HostGuard`: one ``Host`` header, naming this server (DNS rebinding): an IP address, ``localhost``,
-  the address it listens on, or an ``--allowed-host`` name. Anything else is 400.
+  the address it listens on, or an ``--allowed-host`` name. Anything else is 400, as is a NUL (``%00``)
+  in the query string.
 - :class:`BodyLimit`: a request body larger than the cap is refused with 413 before it is read (from its
   ``Content-Length``) or as soon as it grows past the cap (a chunked body): before any authentication or
   parsing, and without buffering it.
@@ -82,6 +83,9 @@ class HostGuard:
             hosts = [v for k, v in scope.get("headers", ()) if k == b"host"]
             if len(hosts) > 1:  # which one counts differs between a proxy in front and this server
                 await _refuse(scope, send, 400, "more than one Host header")
+                return
+            if b"%00" in scope.get("query_string", b""):  # no database text holds NUL; no page sends one
+                await _refuse(scope, send, 400, "the query string holds a NUL character (%00)")
                 return
             host = hosts[0].decode("latin-1") if hosts else None
             if host is None or not host_allowed(host_name(host), self.allowed):

@@ -23,7 +23,18 @@ MAX_INT = 2**31 - 1  # integers go into 32-bit database columns; larger ones are
 
 
 class Strict(BaseModel):
+    """A request body: unknown fields and NUL characters refused (422). A database text cannot hold NUL
+    (PostgreSQL refuses it), and no person types one."""
+
     model_config = ConfigDict(extra="forbid")
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _no_nul(cls, v: object) -> object:
+        texts = v if isinstance(v, list) else [v]
+        if any(isinstance(t, str) and "\x00" in t for t in texts):
+            raise ValueError("must not contain the NUL character (\\u0000)")
+        return v
 
 
 class Health(BaseModel):
