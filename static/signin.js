@@ -35,13 +35,23 @@ export function mountSignin(changed = async (_me) => {}) {
         checking = false;
       }
     }
+    await shareWithPictures(me);
     say();
     return me;
+  }
+
+  // The pictures (<img>, which cannot send a token) read as the person signed in through a cookie the
+  // server sets for a checked token, and forgets with the token.
+  async function shareWithPictures(who) {
+    try {
+      await fetch("/api/session", { method: who ? "PUT" : "DELETE", headers: who ? session.headers() : {} });
+    } catch (_) { /* the server did not answer: the reads below will say so */ }
   }
 
   // A read elsewhere on the page found the token refused: say so at once.
   document.addEventListener("wcv-token-refused", () => {
     me = null;
+    shareWithPictures(null);
     say();
     if (!checking) changed(null);
   });

@@ -137,6 +137,29 @@ def test_a_nul_character_is_refused_by_name_on_either_store(sample_root, db_url)
     store.close()
 
 
+def test_a_read_cookie_lets_pictures_read_where_reads_need_a_token_and_never_writes(sample_root, tmp_path):
+    """<img> cannot send a token: the page asks for a cookie that GET and HEAD requests are read with.
+    Only a token in the header gets one; it never writes; revoking the token ends it at once."""
+    app = build_app(Settings(root=sample_root, db=f"sqlite:///{tmp_path / 'qa.db'}", host="0.0.0.0"), with_3d=False)
+    client, store = local_client(app), app.state.ctx.store
+    token = store.add_annotator("ann", "annotator")[1]
+    picture = "/api/sequences/V-01/frames/2/rgb"
+    assert client.get(picture).status_code == 401, "reads need a token here"
+    opened = client.put("/api/session", headers=auth(token))
+    assert opened.status_code == 204
+    cookie = opened.headers["set-cookie"].lower()
+    assert "wcv-read=" in cookie and "httponly" in cookie and "samesite=strict" in cookie and "path=/api" in cookie
+    assert client.get(picture).status_code == 200
+    body = {"id": str(uuid.uuid4()), "sequence": "V-01", "frame_start": 3, "reason": "occlusion_leak"}
+    assert client.post("/api/flags", json=body).status_code == 401, "a cookie never writes"
+    assert client.put("/api/session").status_code == 401, "nor gets itself renewed"
+    assert store.list_flags()[1] == 0
+    store.revoke_annotator("ann")
+    assert client.get(picture).status_code == 401, "revoked: read as nobody, at once"
+    assert client.delete("/api/session").status_code == 204 and not client.cookies.get("wcv-read")
+    store.close()
+
+
 # --------------------------------------------------------------------------------------- item 12
 def test_health_without_a_token_tells_the_status_only(sample_root, tmp_path):
     closed = local_client(build_app(Settings(root=sample_root, db=f"sqlite:///{tmp_path / 'q.db'}", host="0.0.0.0"),

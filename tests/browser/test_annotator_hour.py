@@ -103,9 +103,16 @@ def test_where_reads_need_a_token_a_good_one_recovers_the_page_at_once(browser, 
         wait_until(page, "document.querySelector('#status').title.includes('need a token')")
         page.fill("#token", token)
         page.click("text=use token")  # no reload: the page loads now
-        wait_until(page, LABEL_READY)  # (its pictures need reads without a token: <img> cannot carry one)
+        wait_until(page, LABEL_READY)
         assert page.locator("#sequence option").count() == 4
         assert page.inner_text("#token-error") == ""
+        # The pictures too (an <img> cannot send the token: they read through the cookie the token got).
+        wait_until(page, "document.querySelector('#img-rgb').dataset.state === 'shown'")
+        wait_until(page, "document.querySelector('#img-depth').dataset.state === 'shown'")
+        page.click("#forget")
+        page.reload()
+        wait_until(page, "document.querySelector('#status').title.includes('need a token')")
+        assert page.evaluate("document.querySelector('#img-rgb').dataset.state") != "shown"
         assert not page.errors, page.errors
 
 

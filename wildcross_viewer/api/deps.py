@@ -53,11 +53,20 @@ ContextDep = Annotated[Context, Depends(_context)]
 _bearer = HTTPBearer(auto_error=False)
 
 
+# The page's pictures are <img> elements, which cannot send a token: a page that has one asks for this
+# cookie (PUT /api/session), and reads (GET, HEAD) that bring no token are made as its holder. Never writes:
+# a cookie goes with requests another site's page starts (SameSite=Strict, and writes need the header).
+READ_COOKIE = "wcv-read"
+READ_METHODS = ("GET", "HEAD")
+
+
 async def _optional_actor(
-    creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)], ctx: ContextDep
+    creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)], ctx: ContextDep, request: Request
 ) -> Actor | None:
     if creds is None:
-        return None
+        cookie = request.cookies.get(READ_COOKIE) if request.method in READ_METHODS else None
+        # A revoked or unknown cookie reads as nobody: where reads are open the page reads on.
+        return ctx.store.authenticate(cookie) if cookie else None
     actor = ctx.store.authenticate(creds.credentials)
     if actor is None:
         raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})

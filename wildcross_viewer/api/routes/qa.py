@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Path, Query, Response
+from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Response
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import ValidationError
 
@@ -24,7 +24,7 @@ from ...qa import (
 from ...render.images import error_colour
 from ...triage.run import dataset_key
 from .. import schemas
-from ..deps import AdminActor, AnnotatorActor, Context, ContextDep, CurrentActor, ReviewerActor, reader
+from ..deps import READ_COOKIE, AdminActor, AnnotatorActor, Context, ContextDep, CurrentActor, ReviewerActor, reader
 
 router = APIRouter(prefix="/api", tags=["qa"])
 CONFLICT: dict[int | str, dict[str, Any]] = {
@@ -37,6 +37,22 @@ Limit = Annotated[int, Query(ge=1, le=1000)]
 @router.get("/me", response_model=schemas.Me)
 def me(who: CurrentActor) -> schemas.Me:
     return schemas.Me(id=who.id, name=who.name, role=who.role)
+
+
+@router.put("/session", status_code=204, response_class=Response)
+def open_session(who: CurrentActor, request: Request, response: Response) -> None:
+    """Read as this token's holder where a request cannot send it (the page's pictures): sets an HttpOnly,
+    SameSite=Strict cookie for ``/api`` that GET and HEAD requests without a token are made with. Writes
+    always need the header, and so does this (a PUT: the cookie itself is never enough)."""
+    token = request.headers["authorization"].split(" ", 1)[-1].strip()  # checked by CurrentActor
+    response.set_cookie(READ_COOKIE, token, path="/api", httponly=True, samesite="strict",
+                        secure=request.url.scheme == "https")  # fmt: skip
+
+
+@router.delete("/session", status_code=204, response_class=Response)
+def close_session(response: Response) -> None:
+    """Forget the read cookie (the page's "forget", or a token it was refused)."""
+    response.delete_cookie(READ_COOKIE, path="/api")
 
 
 @router.get("/reasons", response_model=list[ReasonRecord], dependencies=[Depends(reader)])
