@@ -182,6 +182,7 @@ async function showFrame(i, { fromScene = false } = {}) {
   const seq = state.seq, frames = state.frames;
   i = Math.max(0, Math.min(i, frames.length - 1));
   state.target = i;
+  $("frame-label").dataset.target = String(i); // the frame asked for; data-frame: the one on screen
   scrub.cancel();
   $("frame").value = i;
   const { panels, pending } = framePanels(seq, frames, i);

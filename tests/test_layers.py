@@ -18,7 +18,7 @@ ALLOWED: dict[str, set[str]] = {
     "dataset": {"config", "lru", "cluster"},
     "annotate": {"dataset", "lru", "config", "cluster", "registry"},
     "evaluation": {"dataset", "cluster", "config", "registry"},
-    "synth": {"dataset", "annotate", "config", "cluster"},
+    "synth": {"dataset", "annotate", "config", "cluster", "lru"},
     "triage": {"annotate", "cluster", "config", "dataset", "qa"},
     "scene": {"annotate", "dataset", "evaluation", "qa", "render", "lru", "config", "registry"},
     "api": {"annotate", "dataset", "evaluation", "qa", "render", "scene", "triage", "lru", "config"},

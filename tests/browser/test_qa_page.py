@@ -70,6 +70,14 @@ def open_page(browser, server, token: str | None = None, hash_: str = ""):
     return page
 
 
+# The page at rest: the frame asked for last is on screen, with its on-demand panel.
+SETTLED = (
+    "((l, a) => l.dataset.frame === l.dataset.target"
+    " && a.dataset.state === 'shown' && a.dataset.frame === l.dataset.frame)"
+    "(document.querySelector('#frame-label'), document.querySelector('#img-annotation'))"
+)
+
+
 def shown_frame(page) -> int:
     return int(page.get_attribute("#frame-label", "data-frame"))
 
@@ -190,6 +198,7 @@ def test_shortcuts_work_whatever_has_the_focus_except_text_fields(browser, site)
     wait_until(page, "document.querySelector('#play').getAttribute('aria-label') === 'pause'")
     page.keyboard.press(" ")
     wait_until(page, "document.querySelector('#play').getAttribute('aria-label') === 'play'")
+    wait_until(page, SETTLED)  # the frame it paused on is shown (a step in flight may still land)
     page.focus("#method")  # a select
     page.keyboard.press("?")
     wait_until(page, "!document.querySelector('#keymap').hidden")
