@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from ..cluster import atomic_save_npy, worker_cached
-from ..dataset.global_map import GlobalMap, Runner
+from ..dataset.global_map import GlobalMap, Runner, tile_runs
 from ..dataset.sequence import Sequence
 
 NORMALS_DTYPE = np.float32
@@ -70,18 +70,28 @@ def _compute(gmap: GlobalMap, k: int, radius: float, max_nn: int, *, cache: bool
     return n.astype(NORMALS_DTYPE)
 
 
+def _read_or_compute(gmap: GlobalMap, k: int, radius: float, max_nn: int) -> NDArray[np.float32]:
+    path = normals_path(gmap, k, radius, max_nn)
+    if path.is_file():
+        return np.load(path)
+    n = _compute(gmap, k, radius, max_nn)
+    atomic_save_npy(path, n)  # another process computing the same tile writes the same bytes
+    return n
+
+
 def tile_normals(gmap: GlobalMap, k: int, *, radius: float = 0.5, max_nn: int = 30) -> NDArray[np.float32]:
     """Tile ``k``'s normals (count×3 float32): from its file, else computed now and written."""
-    path = normals_path(gmap, k, radius, max_nn)
+    name = normals_path(gmap, k, radius, max_nn).name
+    return gmap.remember(("normals", name), lambda: _read_or_compute(gmap, k, radius, max_nn))
 
-    def make() -> NDArray[np.float32]:
-        if path.is_file():
-            return np.load(path)
-        n = _compute(gmap, k, radius, max_nn)
-        atomic_save_npy(path, n)  # another process computing the same tile writes the same bytes
-        return n
 
-    return gmap.remember(("normals", path.name), make)
+def tile_normal_columns(gmap: GlobalMap, k: int, *, radius: float = 0.5, max_nn: int = 30) -> NDArray[np.float32]:
+    """Tile ``k``'s normals as 3×count float32 rows of x, y and z, kept apart from :func:`tile_normals`:
+    what the frustum cut's back-face culling reads, a coordinate at a time."""
+    name = normals_path(gmap, k, radius, max_nn).name
+    return gmap.remember(
+        ("normal columns", name), lambda: np.ascontiguousarray(_read_or_compute(gmap, k, radius, max_nn).T)
+    )
 
 
 def normals_of(
@@ -90,20 +100,9 @@ def normals_of(
     """The normals (len×3 float32) of the map rows ``rows``, computing only the tiles they lie in."""
     rows = np.asarray(rows, dtype=np.int64)
     out = np.zeros((rows.size, 3), np.float32)
-    if rows.size == 0:
-        return out
     starts = gmap.tiles["start"]
-    if np.all(rows[1:] >= rows[:-1]):  # as a frustum cut's are: each tile's rows are one run
-        bounds = np.asarray(np.searchsorted(rows, np.r_[starts, len(gmap)]), dtype=np.int64)
-        for k in np.flatnonzero(bounds[1:] > bounds[:-1]):
-            run = slice(bounds[k], bounds[k + 1])
-            tile = tile_normals(gmap, int(k), radius=radius, max_nn=max_nn)
-            np.take(tile, rows[run] - starts[k], axis=0, out=out[run])
-        return out
-    tile = np.searchsorted(starts, rows, side="right") - 1
-    for k in np.unique(tile):
-        at = np.flatnonzero(tile == k)
-        out[at] = tile_normals(gmap, int(k), radius=radius, max_nn=max_nn)[rows[at] - starts[k]]
+    for k, at in tile_runs(starts, len(gmap), rows):
+        out[at] = np.take(tile_normals(gmap, k, radius=radius, max_nn=max_nn), rows[at] - starts[k], axis=0)
     return out
 
 

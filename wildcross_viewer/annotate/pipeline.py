@@ -19,9 +19,9 @@ from ..config import MAX_DEPTH_M
 from ..dataset.poses import rigidity_error, rotate_columns
 from ..dataset.sequence import Sequence
 from .methods import DEFAULT_METHOD, Candidates, get_method
-from .normals import normals_of
-from .project import pixels_of, to_images
-from .visibility import backface_mask, check_gamma, gamma_for_scale
+from .normals import normals_of, tile_normal_columns
+from .project import pixels_in, to_images
+from .visibility import check_gamma, gamma_for_scale
 
 # With γ unset, GHPR lets a surface hide what lies twice as far within this many pixels. On the synthetic
 # forest that is the knee where leaks stop falling fast as density keeps falling, both at 192×144
@@ -151,33 +151,39 @@ def annotate_frame(
     timings["map"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    cut = gmap.cut_frustum(T, cam, params.max_range)
-    stats.points_in, stats.tiles_read = len(cut), cut.tiles_read
-    timings["cut"] = time.perf_counter() - t
-    if len(cut) == 0:
+    normals_seconds = 0.0
+
+    def tile_normals(k: int) -> NDArray[np.float32]:  # from the index, or made now the first time
+        nonlocal normals_seconds
+        c = time.perf_counter()
+        n = tile_normal_columns(gmap, k, radius=params.normal_radius, max_nn=params.normal_max_nn)
+        normals_seconds += time.perf_counter() - c
+        return n
+
+    # Back-face culling is done by the cut, on each slice while it is in cache: the timings part its time.
+    facing = tile_normals if params.backface else None
+    cut = gmap.cut_frustum(T, cam, params.max_range, facing=facing, min_cos=params.backface_min_cos)
+    stats.points_in, stats.tiles_read = cut.in_view, cut.tiles_read
+    stats.points_culled = cut.in_view - len(cut)
+    timings["cut"] = time.perf_counter() - t - normals_seconds - cut.cull_seconds
+    timings["normals"], timings["cull"] = normals_seconds, cut.cull_seconds
+    if cut.in_view == 0:
         return empty(f"no map points within {params.max_range:g} m in view")
-
-    t = time.perf_counter()  # normals of just the tiles in view: from the index, or made now the first time
-    normals_world = normals_of(gmap, cut.index, radius=params.normal_radius, max_nn=params.normal_max_nn)
-    timings["normals"] = time.perf_counter() - t
-    t = time.perf_counter()
-    normals_cam = rotate_columns(T[:3, :3].T, np.ascontiguousarray(normals_world.T)).T  # rows: Rᵀ n
-    if params.backface:
-        idx = np.flatnonzero(backface_mask(cut.points_cam, normals_cam, params.backface_min_cos, cut.distance))
-    else:
-        idx = np.arange(len(cut))
-    stats.points_culled = len(cut) - int(idx.size)
-    timings["cull"] = time.perf_counter() - t
-    if idx.size == 0:
+    if len(cut) == 0:
         return empty("every point in view faces away from the camera")
+    normals_cam = cut.normals_cam
+    if normals_cam is None:  # not culled: the normals of every point in view
+        t = time.perf_counter()
+        normals_world = normals_of(gmap, cut.index, radius=params.normal_radius, max_nn=params.normal_max_nn)
+        normals_cam = rotate_columns(T[:3, :3].T, np.ascontiguousarray(normals_world.T)).T  # rows: Rᵀ n
+        timings["normals"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    px = pixels_of(np.take(cut.uv, idx, axis=0))
-    np.clip(px, 0, np.array([cam.width - 1, cam.height - 1]), out=px)
+    px = pixels_in(cut.uv, shape)
     candidates = Candidates(
-        points=np.take(cut.points_cam, idx, axis=0),
+        points=cut.points_cam,
         pixels=px,
-        distance=np.take(cut.distance, idx),
+        distance=cut.distance,
         shape=shape,
         focal=cam.fx,
         gamma=used,
@@ -188,11 +194,8 @@ def annotate_frame(
     timings["visibility"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    seen = np.flatnonzero(vis)
-    sel = np.take(idx, seen)
-    depth, normals = to_images(
-        np.take(px, seen, axis=0), np.take(cut.distance, sel), np.take(normals_cam, sel, axis=0), shape
-    )
+    sel = np.flatnonzero(vis)
+    depth, normals = to_images(px, cut.distance, normals_cam, shape, which=sel)
     timings["project"] = time.perf_counter() - t
     stats.points_visible = int(sel.size)
     stats.pixels_annotated = int(np.count_nonzero(depth))

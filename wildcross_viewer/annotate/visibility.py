@@ -17,15 +17,45 @@ BoolArray = NDArray[np.bool_]
 
 def nearest_per_pixel(pixels: NDArray[np.int64], distance: NDArray[np.floating], shape: tuple[int, int]) -> BoolArray:
     """True for the nearest point of each pixel (of equals, the first)."""
-    key = pixels[:, 1] * shape[1] + pixels[:, 0]
-    nearest = np.full(shape[0] * shape[1], np.inf, dtype=distance.dtype)
+    return nearest_mask(pixels[:, 1] * shape[1] + pixels[:, 0], distance, shape[0] * shape[1])
+
+
+def nearest_mask(key: NDArray[np.int64], distance: NDArray[np.floating], size: int) -> BoolArray:
+    """True for the nearest point of each cell (``key``: each point's, of ``size``; of equals, the first)."""
+    mask = np.zeros(key.size, dtype=bool)
+    mask[nearest_of(key, distance, size)[1]] = True
+    return mask
+
+
+_NONE = np.iinfo(np.int64).max
+
+
+def nearest_of(
+    key: NDArray[np.int64], distance: NDArray[np.floating], size: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The cells (of ``size``) that points fall in (``key``: each point's), increasing, and the position of
+    each one's nearest point (of equals, the first)."""
+    n = key.size
+    if distance.dtype == np.float32 and 0 < n < 2**31 and np.little_endian and distance.min() > 0:
+        # One scatter-min of the distance's bits above the position: positive floats order as their bits
+        # do, so each cell's least packed value is its nearest point, and of equals the first.
+        packed = np.empty(n, np.int64)
+        halves = packed.view(np.int32).reshape(n, 2)  # (low, high) words
+        halves[:, 0] = np.arange(n, dtype=np.int32)
+        halves[:, 1] = distance.view(np.int32)
+        best = np.full(size, _NONE)
+        np.minimum.at(best, key, packed)
+        cells = np.flatnonzero(best != _NONE)
+        return cells, np.take(best, cells) & 0xFFFFFFFF
+    # Any other distances (float64, zero, NaN, which no cell then takes): a scatter-min of them, then the
+    # first point at each cell's minimum.
+    nearest = np.full(size, np.inf, dtype=distance.dtype)
     np.minimum.at(nearest, key, distance)  # a scatter-min: ~10× faster than sorting
     cand = np.flatnonzero(distance == nearest[key])
-    first = np.full(nearest.size, -1, dtype=np.int64)
+    first = np.full(size, -1, dtype=np.int64)
     first[key[cand[::-1]]] = cand[::-1]  # later writes win, so reversed order leaves the first of equals
-    mask = np.zeros(key.size, dtype=bool)
-    mask[first[first >= 0]] = True
-    return mask
+    cells = np.flatnonzero(first >= 0)
+    return cells, first[cells]
 
 
 def ghpr_transform(points: NDArray[np.floating], gamma: float) -> NDArray[np.float64]:

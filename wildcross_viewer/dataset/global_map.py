@@ -30,7 +30,8 @@ import os
 import shutil
 import socket
 import threading
-from collections.abc import Callable, Hashable, Sequence
+import time
+from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -97,7 +98,11 @@ class MapCut:
 @dataclass
 class FrustumCut:
     """A camera's view of a map: its points' rows in the map, camera-frame coordinates (float32, OpenCV
-    axes), pixel coordinates and distances from the camera centre. World coordinates on request."""
+    axes), pixel coordinates and distances from the camera centre. World coordinates on request.
+
+    ``points_cam``, ``uv`` and ``normals_cam`` are views of coordinate rows (3×N, 2×N), as the cut makes
+    them: a coordinate at a time is what their readers mostly take. When the cut culled back faces, it
+    holds only the points facing the camera, their camera-frame normals, and ``in_view`` counts them all."""
 
     gmap: GlobalMap
     index: NDArray[np.int64]
@@ -105,15 +110,16 @@ class FrustumCut:
     uv: NDArray[np.float32]
     distance: NDArray[np.float32]
     tiles_read: int
-    rel: NDArray[np.float32]  # the points relative to the map's origin
+    in_view: int = 0  # points in view, culled ones included
+    normals_cam: NDArray[np.float32] | None = None
+    cull_seconds: float = 0.0  # of the cut's time, what culling took
 
     def __len__(self) -> int:
         return int(self.index.shape[0])
 
     def world(self, which: NDArray[np.int64] | None = None) -> NDArray[np.float64]:
         """World coordinates (float64) of all points or of the positions ``which``."""
-        rel = self.rel if which is None else np.take(self.rel, which, axis=0)
-        return rel.astype(np.float64) + self.gmap.origin
+        return self.gmap.world_of(self.index if which is None else np.take(self.index, which))
 
 
 @dataclass
@@ -127,6 +133,21 @@ class TileData:
     @property
     def nbytes(self) -> int:
         return int(self.rel.nbytes + self.intensity.nbytes + self.sensor.nbytes)
+
+
+def tile_runs(
+    starts: NDArray[np.int64], total: int, rows: NDArray[np.int64]
+) -> Iterator[tuple[int, slice | NDArray[np.int64]]]:
+    """For each tile that map rows ``rows`` fall in (tiles starting at rows ``starts``, ``total`` rows
+    in all): the tile and where in ``rows`` its rows are, a slice when ``rows`` are sorted (as a cut's are)."""
+    if np.all(rows[1:] >= rows[:-1]):
+        bounds = np.asarray(np.searchsorted(rows, np.r_[starts, total]), dtype=np.int64)
+        for k in np.flatnonzero(bounds[1:] > bounds[:-1]):
+            yield int(k), slice(int(bounds[k]), int(bounds[k + 1]))
+        return
+    tile = np.searchsorted(starts, rows, side="right") - 1
+    for k in np.unique(tile):
+        yield int(k), np.flatnonzero(tile == k)
 
 
 Memory = ByteLRU[Hashable, Any]  # what maps keep of what they read (anything with ``nbytes``)
@@ -214,6 +235,24 @@ class GlobalMap:
             return kept if kept is not None else read()
         return self.remember(key, read)
 
+    def tile_columns(self, k: int) -> NDArray[np.float32]:
+        """Tile ``k``'s origin-relative points as 3×count float32 rows of x, y and z, kept beside the
+        tile: the frustum cut reads a coordinate at a time, and rows are that without a strided copy."""
+        return self.remember(
+            ("columns", self.tile_keys[k]), lambda: np.ascontiguousarray(self.tile(k, cache=False).rel.T)
+        )
+
+    def world_of(self, rows: NDArray[np.int64]) -> NDArray[np.float64]:
+        """N×3 world coordinates (float64) of the map rows ``rows``, reading only the tiles they lie in."""
+        rows = np.asarray(rows, dtype=np.int64)
+        out = np.empty((rows.size, 3))
+        starts = self.tiles["start"]
+        for k, at in tile_runs(starts, len(self), rows):
+            cols, local = self.tile_columns(k), rows[at] - starts[k]
+            for c in range(3):  # float32 + float64, as rel.astype(np.float64) + origin: a coordinate at a time
+                out[at, c] = np.add(np.take(cols[c], local), self.origin[c], dtype=np.float64)
+        return out
+
     def remember(self, key: tuple[str, ...], make: Callable[[], V]) -> V:
         """What ``make`` gives for ``key`` (e.g. a tile's normals), kept in this map's memory if it has one."""
         if self.memory is None:
@@ -295,45 +334,107 @@ class GlobalMap:
             inside &= (c @ n).max(axis=1) > 0  # some corner on the inner side
         return near[inside]
 
-    def cut_frustum(self, T_world_cam: ArrayLike, camera: Camera, max_range: float, *, margin: int = 0) -> FrustumCut:
+    def cut_frustum(
+        self,
+        T_world_cam: ArrayLike,
+        camera: Camera,
+        max_range: float,
+        *,
+        margin: int = 0,
+        facing: Callable[[int], NDArray[np.float32]] | None = None,
+        min_cos: float = 0.0,
+    ) -> FrustumCut:
         """Points in front of the camera, projecting inside the image (± ``margin`` pixels), within
-        ``max_range`` metres of its centre; reads only the tiles the frustum touches.
+        ``max_range`` metres of its centre; reads only the tiles the frustum touches. With ``facing``
+        (tile ``k``'s world-frame normals as 3×count rows), only the points whose normal faces the camera,
+        ``n · (0 − p)/|p| > min_cos`` in the camera frame, with their normals there (back-face culling,
+        done here while the slice is in cache).
 
-        This is on the path of every on-demand annotation, so it works column-wise in float32 on the
-        map's origin-relative points (exact to ~1e-5 m within a few kilometres of the origin)."""
+        This is on the path of every on-demand annotation, so it works on coordinate rows in float32 on
+        the map's origin-relative points (exact to ~1e-5 m within a few kilometres of the origin), a
+        slice at a time through buffers made once, and writes what it keeps straight into its output:
+        each number is rounded as a plain evaluation of the formulas would round it, but no step copies
+        or allocates more than it must."""
         T = np.asarray(T_world_cam, dtype=np.float64)
         ids = self.tiles_in_frustum(T, camera, max_range)
-        R_cam_world = T[:3, :3].T.astype(np.float32)
-        offset = rotate_columns(R_cam_world, (T[:3, 3] - self.origin).astype(np.float32)[:, None])
-        take = np.take
-        parts = []
-        # Tile by tile and a slice at a time, so each step works in the processor's cache.
-        for k in ids:
-            tile_rel, start = self.tile(int(k)).rel, int(self.tiles["start"][k])
-            for s in range(0, len(tile_rel), _CUT_SLICE):
-                rel = tile_rel[s : s + _CUT_SLICE]
-                x, y, z = rotate_columns(R_cam_world, np.ascontiguousarray(rel.T)) - offset  # 3×N: fast, as columns
-                front = np.flatnonzero(z > 1e-6)
-                x, y, z = take(x, front), take(y, front), take(z, front)
-                u = camera.fx * x / z + camera.cx
-                v = camera.fy * y / z + camera.cy
-                distance = np.sqrt(x * x + y * y + z * z)
-                keep = np.flatnonzero(
-                    (distance <= max_range)
-                    & (u >= -0.5 - margin)
-                    & (u < camera.width - 0.5 + margin)
-                    & (v >= -0.5 - margin)
-                    & (v < camera.height - 0.5 + margin)
-                )
-                rows = take(front, keep)
-                xyz_kept = np.stack([take(x, keep), take(y, keep), take(z, keep)], axis=1)
-                uv = np.stack([take(u, keep), take(v, keep)], axis=1)
-                parts.append((rows + (start + s), xyz_kept, uv, take(distance, keep), take(rel, rows, axis=0)))
-        if not parts:
-            none = np.zeros((0, 3), np.float32)
-            return FrustumCut(self, np.zeros(0, np.int64), none, none[:, :2], none[:, 0], len(ids), none)
-        index, points_cam, uv, distance, rel = (np.concatenate(p) for p in zip(*parts, strict=True))
-        return FrustumCut(self, index, points_cam, uv, distance, len(ids), rel)
+        R = T[:3, :3].T.astype(np.float32)  # R_cam_world
+        offset = rotate_columns(R, (T[:3, 3] - self.origin).astype(np.float32)[:, None])[:, 0]
+        cap = int(self.tiles["count"][ids].sum())  # an upper bound on what is kept
+        index = np.empty(cap, np.int64)
+        points, uv, distance = np.empty((3, cap), np.float32), np.empty((2, cap), np.float32), np.empty(cap, np.float32)
+        normals = np.empty((3, cap), np.float32) if facing is not None else None
+        step = min(_CUT_SLICE, max(cap, 1))
+        xyz, nrm = np.empty((3, step), np.float32), np.empty((3, step), np.float32)
+        u, v, d, tmp, t2 = np.empty((5, step), np.float32)
+        keep, also = np.empty(step, bool), np.empty(step, bool)
+        bounds = ((u, -0.5 - margin, camera.width - 0.5 + margin), (v, -0.5 - margin, camera.height - 0.5 + margin))
+        culling, kept, in_view = 0.0, 0, 0
+
+        def rotate(cols: NDArray[np.float32], out: NDArray[np.float32], n: int) -> None:
+            """``out[:, :n] = R @ cols``, term by term as :func:`rotate_columns` sums it."""
+            for r in range(3):
+                row = out[r, :n]
+                np.multiply(cols[0], R[r, 0], out=row)
+                row += np.multiply(cols[1], R[r, 1], out=tmp[:n])
+                row += np.multiply(cols[2], R[r, 2], out=tmp[:n])
+
+        with np.errstate(divide="ignore", invalid="ignore"):  # behind the camera: masked out below
+            for k in ids:
+                cols, start = self.tile_columns(int(k)), int(self.tiles["start"][k])
+                tile_normals = facing(int(k)) if facing is not None else None
+                for s in range(0, cols.shape[1], step):
+                    n = min(step, cols.shape[1] - s)
+                    rotate(cols[:, s : s + n], xyz, n)
+                    x, y, z = xyz[0, :n], xyz[1, :n], xyz[2, :n]
+                    x -= offset[0]
+                    y -= offset[1]
+                    z -= offset[2]
+                    ku, kv, kd, t, m, m2 = u[:n], v[:n], d[:n], tmp[:n], keep[:n], also[:n]
+                    np.divide(np.multiply(x, camera.fx, out=ku), z, out=ku)  # fx·x/z + cx
+                    ku += camera.cx
+                    np.divide(np.multiply(y, camera.fy, out=kv), z, out=kv)
+                    kv += camera.cy
+                    np.multiply(x, x, out=kd)  # √(x² + y² + z²)
+                    kd += np.multiply(y, y, out=t)
+                    kd += np.multiply(z, z, out=t)
+                    np.sqrt(kd, out=kd)
+                    np.greater(z, 1e-6, out=m)
+                    m &= np.less_equal(kd, max_range, out=m2)
+                    for a, lo, hi in bounds:
+                        m &= np.greater_equal(a[:n], lo, out=m2)
+                        m &= np.less(a[:n], hi, out=m2)
+                    if tile_normals is not None:  # −(Rᵀn)·p > min_cos·|p|
+                        c = time.perf_counter()
+                        in_view += int(np.count_nonzero(m))
+                        rotate(tile_normals[:, s : s + n], nrm, n)
+                        dot = np.multiply(nrm[0, :n], x, out=t)
+                        dot += np.multiply(nrm[1, :n], y, out=t2[:n])
+                        dot += np.multiply(nrm[2, :n], z, out=t2[:n])
+                        m &= np.greater(np.negative(dot, out=dot), np.multiply(kd, min_cos, out=t2[:n]), out=m2)
+                        culling += time.perf_counter() - c
+                    pos = np.flatnonzero(m)
+                    end = kept + pos.size
+                    np.add(pos, start + s, out=index[kept:end])
+                    for r in range(3):
+                        np.take(xyz[r], pos, out=points[r, kept:end])
+                    np.take(u, pos, out=uv[0, kept:end])
+                    np.take(v, pos, out=uv[1, kept:end])
+                    np.take(d, pos, out=distance[kept:end])
+                    if normals is not None:
+                        for r in range(3):
+                            np.take(nrm[r], pos, out=normals[r, kept:end])
+                    kept = end
+        return FrustumCut(
+            self,
+            index[:kept],
+            points[:, :kept].T,
+            uv[:, :kept].T,
+            distance[:kept],
+            len(ids),
+            in_view if facing is not None else kept,
+            normals[:, :kept].T if normals is not None else None,
+            culling,
+        )
 
 
 # ----------------------------------------------------------------------------------------- keys

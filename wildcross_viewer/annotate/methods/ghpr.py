@@ -21,7 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numpy.typing import NDArray
 
-from ..visibility import check_gamma, ghpr_scale_px, ghpr_transform, hull_vertices, nearest_per_pixel
+from ..visibility import check_gamma, ghpr_scale_px, ghpr_transform, hull_vertices, nearest_mask
 from . import BoolArray, Candidates, VisibilityMethod, register
 
 
@@ -49,7 +49,7 @@ def visible_ghpr(
     size = cell or _block_size(pixels, shape, hull_budget)
     cols, rows = -(-w // size), -(-h // size)
     block = (pixels[:, 1] // size) * cols + pixels[:, 0] // size
-    reps = np.flatnonzero(nearest_per_pixel(np.stack([block % cols, block // cols], axis=1), distance, (rows, cols)))
+    reps = np.flatnonzero(nearest_mask(block, distance, rows * cols))
     q = ghpr_transform(points[reps].astype(np.float64), gamma)
     rep_visible = np.zeros(reps.size, dtype=bool)
     margin = 4.0 * ghpr_scale_px(gamma, focal, depth_ratio=4.0) + size
