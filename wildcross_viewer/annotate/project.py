@@ -25,17 +25,19 @@ def to_images(
     h, w = shape
     depth = np.zeros(h * w, dtype=np.float32)
     normals = np.zeros((h * w, 3), dtype=np.float32)
+    # Every position taken below is valid by construction: mode="wrap" takes it without the check.
     if which is None:
         key, dist = pixels[:, 1] * w + pixels[:, 0], distance
     else:
-        key, dist = np.take(pixels[:, 1], which) * w + np.take(pixels[:, 0], which), np.take(distance, which)
+        u, v = (np.take(pixels[:, c], which, mode="wrap") for c in (0, 1))
+        key, dist = np.add(np.multiply(v, w, out=v), u, out=v), np.take(distance, which, mode="wrap")
     if key.size > 0:
         at, win = nearest_of(key, dist, h * w)  # one winner per pixel
-        depth[at] = np.take(dist, win)
+        depth[at] = np.take(dist, win, mode="wrap")
         if normals_cam is not None:
-            src = win if which is None else np.take(which, win)
+            src = win if which is None else np.take(which, win, mode="wrap")
             for c in range(3):  # a coordinate at a time: several times faster than whole rows
-                normals[:, c][at] = np.take(normals_cam[:, c], src)
+                normals[:, c][at] = np.take(normals_cam[:, c], src, mode="wrap")
     return depth.reshape(h, w), normals.reshape(h, w, 3)
 
 

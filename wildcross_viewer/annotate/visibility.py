@@ -46,7 +46,7 @@ def nearest_of(
         best = np.full(size, _NONE)
         np.minimum.at(best, key, packed)
         cells = np.flatnonzero(best != _NONE)
-        return cells, np.take(best, cells) & 0xFFFFFFFF
+        return cells, np.take(best, cells, mode="wrap") & 0xFFFFFFFF  # valid cells: "wrap" skips the check
     # Any other distances (float64, zero, NaN, which no cell then takes): a scatter-min of them, then the
     # first point at each cell's minimum.
     nearest = np.full(size, np.inf, dtype=distance.dtype)

@@ -245,12 +245,14 @@ class GlobalMap:
     def world_of(self, rows: NDArray[np.int64]) -> NDArray[np.float64]:
         """N×3 world coordinates (float64) of the map rows ``rows``, reading only the tiles they lie in."""
         rows = np.asarray(rows, dtype=np.int64)
+        if rows.size and (rows.min() < 0 or rows.max() >= len(self)):
+            raise IndexError(f"map rows must be within 0–{len(self) - 1}")
         out = np.empty((rows.size, 3))
         starts = self.tiles["start"]
         for k, at in tile_runs(starts, len(self), rows):
-            cols, local = self.tile_columns(k), rows[at] - starts[k]
+            cols, local = self.tile_columns(k), rows[at] - starts[k]  # within the tile: "wrap" skips the check
             for c in range(3):  # float32 + float64, as rel.astype(np.float64) + origin: a coordinate at a time
-                out[at, c] = np.add(np.take(cols[c], local), self.origin[c], dtype=np.float64)
+                out[at, c] = np.add(np.take(cols[c], local, mode="wrap"), self.origin[c], dtype=np.float64)
         return out
 
     def remember(self, key: tuple[str, ...], make: Callable[[], V]) -> V:
@@ -361,11 +363,12 @@ class GlobalMap:
         offset = rotate_columns(R, (T[:3, 3] - self.origin).astype(np.float32)[:, None])[:, 0]
         cap = int(self.tiles["count"][ids].sum())  # an upper bound on what is kept
         index = np.empty(cap, np.int64)
-        points, uv, distance = np.empty((3, cap), np.float32), np.empty((2, cap), np.float32), np.empty(cap, np.float32)
-        normals = np.empty((3, cap), np.float32) if facing is not None else None
+        # A slice's rows: x, y, z, u, v, distance, the normal's x, y, z, two scratch rows. What is kept
+        # of the first six (nine with normals) goes to the output's rows in one take.
         step = min(_CUT_SLICE, max(cap, 1))
-        xyz, nrm = np.empty((3, step), np.float32), np.empty((3, step), np.float32)
-        u, v, d, tmp, t2 = np.empty((5, step), np.float32)
+        work = np.empty((11, step), np.float32)
+        xyz, (u, v, d), nrm, (tmp, t2) = work[:3], work[3:6], work[6:9], work[9:]
+        out = np.empty((6 if facing is None else 9, cap), np.float32)
         keep, also = np.empty(step, bool), np.empty(step, bool)
         bounds = ((u, -0.5 - margin, camera.width - 0.5 + margin), (v, -0.5 - margin, camera.height - 0.5 + margin))
         culling, kept, in_view = 0.0, 0, 0
@@ -415,24 +418,20 @@ class GlobalMap:
                     pos = np.flatnonzero(m)
                     end = kept + pos.size
                     np.add(pos, start + s, out=index[kept:end])
-                    for r in range(3):
-                        np.take(xyz[r], pos, out=points[r, kept:end])
-                    np.take(u, pos, out=uv[0, kept:end])
-                    np.take(v, pos, out=uv[1, kept:end])
-                    np.take(d, pos, out=distance[kept:end])
-                    if normals is not None:
-                        for r in range(3):
-                            np.take(nrm[r], pos, out=normals[r, kept:end])
+                    # The positions are valid, and "wrap" takes them as they are: "raise" would check
+                    # each and, given out=, copy through a buffer.
+                    np.take(work[: len(out)], pos, axis=1, out=out[:, kept:end], mode="wrap")
                     kept = end
+        out = out[:, :kept]
         return FrustumCut(
             self,
             index[:kept],
-            points[:, :kept].T,
-            uv[:, :kept].T,
-            distance[:kept],
+            out[:3].T,
+            out[3:5].T,
+            out[5],
             len(ids),
             in_view if facing is not None else kept,
-            normals[:, :kept].T if normals is not None else None,
+            out[6:9].T if facing is not None else None,
             culling,
         )
 

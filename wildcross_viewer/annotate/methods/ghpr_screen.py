@@ -91,7 +91,7 @@ def visible_ghpr_screen(
     slack = min(tolerance, 2.0 * (focal / size) ** 2 * -gamma * math.log1p(same_surface))
     visible[occupied] = g <= opened[iy, ix] + slack
     limit = np.where(visible, nearest * distance.dtype.type(1.0 + same_surface), -np.inf).astype(distance.dtype)
-    return np.asarray(np.take(limit, key) >= distance)
+    return np.asarray(np.take(limit, key, mode="wrap") >= distance)  # keys are valid: "wrap" skips the check
 
 
 def _block_size(shape: tuple[int, int], focal: float, gamma: float, budget: int, per_scale: float) -> int:
