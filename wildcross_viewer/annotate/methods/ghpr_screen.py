@@ -65,8 +65,8 @@ def visible_ghpr_screen(
     size = cell or _block_size(shape, focal, gamma, grid_budget, cells_per_scale)
     rows, cols = -(-h // size), -(-w // size)
     shift = {1: 0, 2: 1, 4: 2}.get(size)  # a shift is several times faster than integer division
-    block = pixels >> shift if shift is not None else pixels // size
-    key = block[:, 1] * cols + block[:, 0]
+    u, v = (pixels[:, c] >> shift if shift is not None else pixels[:, c] // size for c in (0, 1))
+    key = np.add(np.multiply(v, cols, out=v), u, out=v)  # v·cols + u in place: candidates are many
     nearest = np.full(rows * cols, np.inf, dtype=distance.dtype)
     np.minimum.at(nearest, key, distance)
     occupied = np.flatnonzero(np.isfinite(nearest))
@@ -124,9 +124,19 @@ def _parabolic(
 
     for j in range(1, min(k, n - 1) + 1):
         cost = (sign * j * j * weight).astype(np.float32).reshape(along)
-        near, far = part(0, n - j), part(j, n)
-        pick(out[near], a[far] + cost[near], out=out[near])
-        pick(out[far], a[near] + cost[far], out=out[far])
+        if 2 * j > n:  # no position has both neighbours at ±j
+            near, far = part(0, n - j), part(j, n)
+            pick(out[near], a[far] + cost[near], out=out[near])
+            pick(out[far], a[near] + cost[far], out=out[far])
+            continue
+        # Both neighbours at ±j get the same cost, and rounding is monotonic, so pick(a[i+j] + c, a[i−j] + c)
+        # is pick(a[i+j], a[i−j]) + c to the bit: three passes instead of four, then the two ends.
+        mid = part(j, n - j)
+        both = pick(a[part(2 * j, n)], a[part(0, n - 2 * j)])
+        both += cost[mid]
+        pick(out[mid], both, out=out[mid])
+        for at, src in ((part(0, j), part(j, 2 * j)), (part(n - j, n), part(n - 2 * j, n - j))):
+            pick(out[at], a[src] + cost[at], out=out[at])
     return out
 
 
