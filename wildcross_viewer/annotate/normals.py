@@ -106,6 +106,20 @@ def normals_of(
     return out
 
 
+def normal_columns_of(
+    gmap: GlobalMap, rows: NDArray[np.int64], *, radius: float = 0.5, max_nn: int = 30
+) -> NDArray[np.float32]:
+    """The normals of the map rows ``rows`` as 3×len float32 rows of x, y and z, from
+    :func:`tile_normal_columns` (what the frustum cut read already)."""
+    rows = np.asarray(rows, dtype=np.int64)
+    out = np.empty((3, rows.size), np.float32)
+    starts = gmap.tiles["start"]
+    for k, at in tile_runs(starts, len(gmap), rows):
+        cols = tile_normal_columns(gmap, k, radius=radius, max_nn=max_nn)
+        out[:, at] = np.take(cols, rows[at] - starts[k], axis=1, mode="wrap")  # within the tile
+    return out
+
+
 def missing_tiles(gmap: GlobalMap, *, radius: float = 0.5, max_nn: int = 30) -> list[int]:
     """The tiles whose normals are not on disk yet."""
     return [k for k in range(len(gmap.tiles)) if not normals_path(gmap, k, radius, max_nn).is_file()]

@@ -19,8 +19,8 @@ from ..config import MAX_DEPTH_M
 from ..dataset.poses import rigidity_error, rotate_columns
 from ..dataset.sequence import Sequence
 from .methods import DEFAULT_METHOD, Candidates, get_method
-from .normals import normals_of, tile_normal_columns
-from .project import pixels_in, to_images
+from .normals import normal_columns_of, tile_normal_columns
+from .project import images_of, nearest_points, pixels_in
 from .visibility import check_gamma, gamma_for_scale
 
 # With γ unset, GHPR lets a surface hide what lies twice as far within this many pixels. On the synthetic
@@ -171,12 +171,6 @@ def annotate_frame(
         return empty(f"no map points within {params.max_range:g} m in view")
     if len(cut) == 0:
         return empty("every point in view faces away from the camera")
-    normals_cam = cut.normals_cam
-    if normals_cam is None:  # not culled: the normals of every point in view
-        t = time.perf_counter()
-        normals_world = normals_of(gmap, cut.index, radius=params.normal_radius, max_nn=params.normal_max_nn)
-        normals_cam = rotate_columns(T[:3, :3].T, np.ascontiguousarray(normals_world.T)).T  # rows: Rᵀ n
-        timings["normals"] = time.perf_counter() - t
 
     t = time.perf_counter()
     px = pixels_in(cut.uv, shape)
@@ -195,8 +189,13 @@ def annotate_frame(
 
     t = time.perf_counter()
     sel = np.flatnonzero(vis)
-    depth, normals = to_images(px, cut.distance, normals_cam, shape, which=sel)
-    timings["project"] = time.perf_counter() - t
+    at, win = nearest_points(px, cut.distance, shape, sel)  # each annotated pixel's point
+    # Normals only where a pixel shows a point: its map normal turned into the camera frame (rows: Rᵀ n).
+    c = time.perf_counter()
+    normals_world = normal_columns_of(gmap, cut.index[win], radius=params.normal_radius, max_nn=params.normal_max_nn)
+    timings["normals"] += time.perf_counter() - c
+    depth, normals = images_of(at, cut.distance[win], rotate_columns(T[:3, :3].T, normals_world), shape)
+    timings["project"] = time.perf_counter() - t - (timings["normals"] - normals_seconds)
     stats.points_visible = int(sel.size)
     stats.pixels_annotated = int(np.count_nonzero(depth))
     stats.density = float(np.count_nonzero(depth)) / depth.size

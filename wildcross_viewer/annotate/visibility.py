@@ -33,8 +33,8 @@ _NONE = np.iinfo(np.int64).max
 def nearest_of(
     key: NDArray[np.int64], distance: NDArray[np.floating], size: int
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """The cells (of ``size``) that points fall in (``key``: each point's), increasing, and the position of
-    each one's nearest point (of equals, the first)."""
+    """The nearest point of each cell (of ``size``) that points fall in (``key``: each point's; of equals,
+    the first): (its cell, its position), in the points' order."""
     n = key.size
     if distance.dtype == np.float32 and 0 < n < 2**31 and np.little_endian and distance.min() > 0:
         # One scatter-min of the distance's bits above the position: positive floats order as their bits
@@ -45,17 +45,17 @@ def nearest_of(
         halves[:, 1] = distance.view(np.int32)
         best = np.full(size, _NONE)
         np.minimum.at(best, key, packed)
-        cells = np.flatnonzero(best != _NONE)
-        return cells, np.take(best, cells, mode="wrap") & 0xFFFFFFFF  # valid cells: "wrap" skips the check
-    # Any other distances (float64, zero, NaN, which no cell then takes): a scatter-min of them, then the
-    # first point at each cell's minimum.
-    nearest = np.full(size, np.inf, dtype=distance.dtype)
-    np.minimum.at(nearest, key, distance)  # a scatter-min: ~10× faster than sorting
-    cand = np.flatnonzero(distance == nearest[key])
-    first = np.full(size, -1, dtype=np.int64)
-    first[key[cand[::-1]]] = cand[::-1]  # later writes win, so reversed order leaves the first of equals
-    cells = np.flatnonzero(first >= 0)
-    return cells, first[cells]
+        win = np.flatnonzero(np.take(best, key, mode="wrap") == packed)  # valid keys: "wrap" skips the check
+    else:
+        # Any other distances (float64, zero, NaN, which no cell then takes): a scatter-min of them, then
+        # the first point at each cell's minimum.
+        nearest = np.full(size, np.inf, dtype=distance.dtype)
+        np.minimum.at(nearest, key, distance)  # a scatter-min: ~10× faster than sorting
+        cand = np.flatnonzero(distance == nearest[key])
+        first = np.full(size, -1, dtype=np.int64)
+        first[key[cand[::-1]]] = cand[::-1]  # later writes win, so reversed order leaves the first of equals
+        win = cand[first[key[cand]] == cand]
+    return np.take(key, win, mode="wrap"), win
 
 
 def ghpr_transform(points: NDArray[np.floating], gamma: float) -> NDArray[np.float64]:

@@ -100,9 +100,9 @@ class FrustumCut:
     """A camera's view of a map: its points' rows in the map, camera-frame coordinates (float32, OpenCV
     axes), pixel coordinates and distances from the camera centre. World coordinates on request.
 
-    ``points_cam``, ``uv`` and ``normals_cam`` are views of coordinate rows (3×N, 2×N), as the cut makes
-    them: a coordinate at a time is what their readers mostly take. When the cut culled back faces, it
-    holds only the points facing the camera, their camera-frame normals, and ``in_view`` counts them all."""
+    ``points_cam`` and ``uv`` are views of coordinate rows (3×N, 2×N), as the cut makes them: a coordinate
+    at a time is what their readers mostly take. When the cut culled back faces, it holds only the points
+    facing the camera, and ``in_view`` counts them all."""
 
     gmap: GlobalMap
     index: NDArray[np.int64]
@@ -111,7 +111,6 @@ class FrustumCut:
     distance: NDArray[np.float32]
     tiles_read: int
     in_view: int = 0  # points in view, culled ones included
-    normals_cam: NDArray[np.float32] | None = None
     cull_seconds: float = 0.0  # of the cut's time, what culling took
 
     def __len__(self) -> int:
@@ -252,7 +251,11 @@ class GlobalMap:
         for k, at in tile_runs(starts, len(self), rows):
             cols, local = self.tile_columns(k), rows[at] - starts[k]  # within the tile: "wrap" skips the check
             for c in range(3):  # float32 + float64, as rel.astype(np.float64) + origin: a coordinate at a time
-                out[at, c] = np.add(np.take(cols[c], local, mode="wrap"), self.origin[c], dtype=np.float64)
+                got = np.take(cols[c], local, mode="wrap")
+                if isinstance(at, slice):  # a run: straight into the output
+                    np.add(got, self.origin[c], out=out[at, c], dtype=np.float64)
+                else:
+                    out[at, c] = np.add(got, self.origin[c], dtype=np.float64)
         return out
 
     def remember(self, key: tuple[str, ...], make: Callable[[], V]) -> V:
@@ -349,8 +352,8 @@ class GlobalMap:
         """Points in front of the camera, projecting inside the image (± ``margin`` pixels), within
         ``max_range`` metres of its centre; reads only the tiles the frustum touches. With ``facing``
         (tile ``k``'s world-frame normals as 3×count rows), only the points whose normal faces the camera,
-        ``n · (0 − p)/|p| > min_cos`` in the camera frame, with their normals there (back-face culling,
-        done here while the slice is in cache).
+        ``n · (0 − p)/|p| > min_cos`` in the camera frame (back-face culling, done here while the slice is
+        in cache).
 
         This is on the path of every on-demand annotation, so it works on coordinate rows in float32 on
         the map's origin-relative points (exact to ~1e-5 m within a few kilometres of the origin), a
@@ -364,11 +367,11 @@ class GlobalMap:
         cap = int(self.tiles["count"][ids].sum())  # an upper bound on what is kept
         index = np.empty(cap, np.int64)
         # A slice's rows: x, y, z, u, v, distance, the normal's x, y, z, two scratch rows. What is kept
-        # of the first six (nine with normals) goes to the output's rows in one take.
+        # of the first six goes to the output's rows in one take.
         step = min(_CUT_SLICE, max(cap, 1))
         work = np.empty((11, step), np.float32)
         xyz, (u, v, d), nrm, (tmp, t2) = work[:3], work[3:6], work[6:9], work[9:]
-        out = np.empty((6 if facing is None else 9, cap), np.float32)
+        out = np.empty((6, cap), np.float32)
         keep, also = np.empty(step, bool), np.empty(step, bool)
         bounds = ((u, -0.5 - margin, camera.width - 0.5 + margin), (v, -0.5 - margin, camera.height - 0.5 + margin))
         culling, kept, in_view = 0.0, 0, 0
@@ -420,7 +423,7 @@ class GlobalMap:
                     np.add(pos, start + s, out=index[kept:end])
                     # The positions are valid, and "wrap" takes them as they are: "raise" would check
                     # each and, given out=, copy through a buffer.
-                    np.take(work[: len(out)], pos, axis=1, out=out[:, kept:end], mode="wrap")
+                    np.take(work[:6], pos, axis=1, out=out[:, kept:end], mode="wrap")
                     kept = end
         out = out[:, :kept]
         return FrustumCut(
@@ -431,7 +434,6 @@ class GlobalMap:
             out[5],
             len(ids),
             in_view if facing is not None else kept,
-            out[6:9].T if facing is not None else None,
             culling,
         )
 
