@@ -376,10 +376,10 @@ class GlobalMap:
         bounds = ((u, -0.5 - margin, camera.width - 0.5 + margin), (v, -0.5 - margin, camera.height - 0.5 + margin))
         culling, kept, in_view = 0.0, 0, 0
 
-        def rotate(cols: NDArray[np.float32], out: NDArray[np.float32], n: int) -> None:
-            """``out[:, :n] = R @ cols``, term by term as :func:`rotate_columns` sums it."""
+        def rotate(cols: NDArray[np.float32], into: NDArray[np.float32], n: int) -> None:
+            """``into[:, :n] = R @ cols``, term by term as :func:`rotate_columns` sums it."""
             for r in range(3):
-                row = out[r, :n]
+                row = into[r, :n]
                 np.multiply(cols[0], R[r, 0], out=row)
                 row += np.multiply(cols[1], R[r, 1], out=tmp[:n])
                 row += np.multiply(cols[2], R[r, 2], out=tmp[:n])
@@ -409,7 +409,7 @@ class GlobalMap:
                     for a, lo, hi in bounds:
                         m &= np.greater_equal(a[:n], lo, out=m2)
                         m &= np.less(a[:n], hi, out=m2)
-                    if tile_normals is not None:  # −(Rᵀn)·p > min_cos·|p|
+                    if tile_normals is not None:  # −(R n)·p > min_cos·|p|, the normal in the camera frame
                         c = time.perf_counter()
                         in_view += int(np.count_nonzero(m))
                         rotate(tile_normals[:, s : s + n], nrm, n)
