@@ -21,10 +21,13 @@ from wildcross_viewer.dataset import open_dataset
 SEQUENCE = "V-02"
 
 
-def _annotate(root: Path, cache: Path, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+def _annotate(
+    root: Path, cache: Path, *args: str, env: dict[str, str] | None = None, nice: int = 0
+) -> subprocess.Popen[bytes]:
     command = [sys.executable, "-m", "wildcross_viewer.cli", "annotate", str(root), "--sequence", SEQUENCE, *args]
     environment = {**os.environ, "WILDCROSS_CACHE": str(cache), **(env or {})}
-    return subprocess.Popen(command, env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return subprocess.Popen(command, env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=(lambda: os.nice(nice)) if nice else None)  # fmt: skip
 
 
 def _outputs(root: Path) -> dict[str, bytes]:
@@ -47,11 +50,13 @@ def test_an_interrupted_run_resumed_elsewhere_writes_what_a_straight_run_writes(
     assert run.wait(timeout=600) == 0, run.stderr.read().decode() if run.stderr else ""
 
     resumed = _copy_without_annotations(sample_root, tmp_path / "resumed")
-    first = _annotate(resumed, tmp_path / "cache-resumed", "--workers", "2")
+    # At a low priority (its workers too), so that on a busy machine this test, watching, still sees
+    # the first files in time to stop it mid-run.
+    first = _annotate(resumed, tmp_path / "cache-resumed", "--workers", "2", nice=10)
     depth = resumed / SEQUENCE / "depth"
     deadline = time.monotonic() + 600
-    while first.poll() is None and len(list(depth.glob("*.png"))) < 5 and time.monotonic() < deadline:
-        time.sleep(0.05)  # until a few frames are written: then Ctrl-C, mid-run
+    while first.poll() is None and not any(depth.glob("*.png")) and time.monotonic() < deadline:
+        time.sleep(0.02)  # until the first frames are written: then Ctrl-C, mid-run
     first.send_signal(signal.SIGINT)
     first.wait(timeout=120)
     written = len(list(depth.glob("*.png")))
