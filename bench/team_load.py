@@ -112,6 +112,14 @@ def pct(values: list[float], q: float) -> float:
     return statistics.quantiles(values, n=100, method="inclusive")[int(q) - 1] if len(values) > 1 else values[0]
 
 
+def cpu_seconds(pid: int | None = None) -> float:
+    """User plus system CPU time of this process (``pid`` None) or of process ``pid``."""
+    if pid is None:
+        return time.process_time()
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
 def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict], frames: dict[int, list[dict]],
                  seconds: float, pause: float, store: QAStore) -> None:  # fmt: skip
     tally = Tally()
@@ -122,9 +130,10 @@ def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict],
                              *(annotator(server.url, t, j, frames[j["id"]], tally, until, pause)
                                for t, j in zip(tokens, jobs, strict=True)))  # fmt: skip
 
-    started = time.perf_counter()
+    started, client_cpu, server_cpu = time.perf_counter(), cpu_seconds(), cpu_seconds(server.proc.pid)
     asyncio.run(main())
     wall = time.perf_counter() - started
+    client_cpu, server_cpu = cpu_seconds() - client_cpu, cpu_seconds(server.proc.pid) - server_cpu
     total = sum(len(v) for v in tally.times.values())
     print(f"\n== workload {name}: {len(tokens)} annotators, {seconds:g} s, "
           f"{'one frame a second' if pause else 'no pauses'}; load average {os.getloadavg()[0]:.2f}")  # fmt: skip
@@ -134,6 +143,9 @@ def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict],
         by = ", ".join(f"{code or 'none'}: {n}" for code, n in sorted(tally.statuses[kind].items()))
         print(f"{kind:<12} {len(ms):>7} {pct(ms, 50):>8.1f} {pct(ms, 95):>8.1f} {tally.errors[kind]:>7}  {by}")
     print(f"throughput {total / wall:.0f} requests/s; errors {sum(tally.errors.values())}")
+    # What bounds it on a shared machine: the load generator shares the cores with the server.
+    print(f"CPU over {wall:.0f} s: server {server_cpu:.1f} s ({100 * server_cpu / wall:.0f} % of a core), "
+          f"load generator {client_cpu:.1f} s ({100 * client_cpu / wall:.0f} %)")  # fmt: skip
     stored = {f.id for f in store.list_flags(limit=10**6)[0]}
     lost_flags = [f for f in tally.flags if f not in stored]
     with store.engine.connect() as conn:
