@@ -74,6 +74,27 @@ def test_a_reviewer_cuts_a_job_and_its_annotator_works_through_it(served):
     assert client.post(f"/api/jobs/{job['id']}/lease", headers=t["bea"]).status_code == 409, "no copy is free"
 
 
+def test_looked_fine_answers_what_the_jobs_frame_list_says_of_that_frame(served):
+    client, t, _ = served
+    job = _job(client, t["rev"], sequence="V-01", frame_start=2, frame_end=6, assignees=["ann"])
+    flag = _flag(client, t["ann"], 3).json()
+
+    def fine(frame):
+        r = client.post(f"/api/jobs/{job['id']}/fine", json={"sequence": "V-01", "frame": frame}, headers=t["ann"])
+        assert r.status_code == 200, r.text
+        return r.json()
+
+    said, listed = fine(3), _frames(client, t["ann"], job["id"])
+    assert said["frames"] == [listed["frames"][1]] and said["offset"] == 1
+    assert said["frames"][0]["verdict"] == "flagged" and said["frames"][0]["reasons"] == ["occlusion_leak"]
+    assert said["seen"] == listed["seen"] == 1, "a frame flagged and marked fine is seen once"
+    withdrawn = {"version": flag["version"], "status": "withdrawn"}
+    assert client.patch(f"/api/flags/{flag['id']}", json=withdrawn, headers=t["ann"]).status_code == 200
+    said, listed = fine(3), _frames(client, t["ann"], job["id"])
+    assert said["frames"] == [listed["frames"][1]] and said["frames"][0]["verdict"] == "fine"
+    assert said["frames"][0]["reasons"] == [] and fine(6)["seen"] == 2
+
+
 def test_jobs_of_a_sequence_and_of_the_top_suspects_and_what_is_refused(served):
     client, t, app = served
     whole = _job(client, t["rev"], sequence="V-02")

@@ -22,7 +22,7 @@ from typing import Any
 from alembic import command
 from alembic.config import Config
 from sqlalchemy import create_engine, event, select, text
-from sqlalchemy.engine import Engine
+from sqlalchemy.engine import Connection, Engine
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -112,7 +112,9 @@ class StoreCore:
             self.engine: Engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False})
             _sqlite_setup(self.engine)
         else:
-            self.engine = create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=10)
+            # Room for every thread of a server that may hold a connection at once (its 40 request threads, its
+            # pools, the event loop's token lookups): none waits for one behind the others.
+            self.engine = create_engine(url, pool_pre_ping=True, pool_size=20, max_overflow=30)
         self._write_lock = threading.Lock()
         self._reason_codes: set[str] = set()
         self._read = sessionmaker(self.engine, expire_on_commit=False)
@@ -148,6 +150,15 @@ class StoreCore:
                     self._check_file()  # before the commit: nothing is acknowledged that is not kept
         except OperationalError as e:  # read-only, disk full, server gone: the transaction was rolled back
             raise Unavailable(f"the QA database cannot be {'written' if write else 'read'}: {e.orig}") from e
+
+    @contextmanager
+    def _read_connection(self) -> Iterator[Connection]:
+        """A plain connection for one prebuilt read on a hot path: no ORM session to set up and tear down."""
+        try:
+            with self.engine.connect() as conn:
+                yield conn
+        except OperationalError as e:
+            raise Unavailable(f"the QA database cannot be read: {e.orig}") from e
 
     def _check_file(self) -> None:
         """Unavailable unless the SQLite file is still the one opened (not removed, not replaced) and may be

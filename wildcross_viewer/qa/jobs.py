@@ -18,7 +18,7 @@ from collections.abc import Iterable
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from sqlalchemy import and_, or_, select
+from sqlalchemy import and_, bindparam, func, or_, select, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -38,6 +38,7 @@ MAX_JOB_FRAMES = 50_000  # a job is a day's work or less; a longer one is cut in
 MAX_COPIES = 3
 DEFAULT_LEASE_S = 1800
 MARKS, JOB_FRAMES = Base.metadata.tables["job_marks"], Base.metadata.tables["job_frames"]
+SLOTS = Base.metadata.tables["job_slots"]
 SESSION_GAP_S = 600  # frames/hour counts working time: a pause longer than this ends a session
 
 
@@ -50,7 +51,8 @@ def _aware(t: datetime | None) -> datetime | None:
     return None if t is None else _utc(t)
 
 
-def _live(slot: JobSlot, lease_s: int, now: datetime) -> bool:
+def _live(slot: Any, lease_s: int, now: datetime) -> bool:
+    """Whether ``slot`` (a JobSlot, or a row with its ``annotator_id`` and ``active_at``) is held now."""
     active = _aware(slot.active_at)
     return slot.annotator_id is not None and active is not None and active + timedelta(seconds=lease_s) > now
 
@@ -58,12 +60,16 @@ def _live(slot: JobSlot, lease_s: int, now: datetime) -> bool:
 def _live_marks(slot_ids: list[int]) -> Any:
     """The marks that count, of these slots: "fine" ones, and flagged ones whose flag is not withdrawn and
     still covers the frame."""
+    return _live_marks_where(JobMark.slot_id.in_(slot_ids))
+
+
+def _live_marks_where(*conditions: Any) -> Any:
     m = JobMark
     return (
         select(m.slot_id, m.annotator_id, m.sequence, m.frame, m.verdict, Flag.reason_code, m.at)
         .outerjoin(Flag, Flag.id == m.flag_id)
         .where(
-            m.slot_id.in_(slot_ids),
+            *conditions,
             or_(
                 m.flag_id == "",
                 and_(Flag.status != "withdrawn", Flag.sequence == m.sequence, Flag.frame_start <= m.frame,
@@ -71,6 +77,43 @@ def _live_marks(slot_ids: list[int]) -> Any:
             ),
         )
     )  # fmt: skip
+
+
+# The statements of the per-frame routes, built once (building a statement costs more than running it).
+_MY_SLOTS = (
+    select(Job.frame_count, Job.lease_s, JobSlot.id, JobSlot.seat, JobSlot.annotator_id, JobSlot.active_at)
+    .outerjoin(JobSlot, and_(JobSlot.job_id == Job.id, JobSlot.annotator_id == bindparam("who")))
+    .where(Job.id == bindparam("job"))
+    .order_by(JobSlot.seat)
+)
+_JOB_FRAME_AT = (
+    select(JobFrame.position, JobFrame.sequence, JobFrame.frame, JobFrame.stamp)
+    .where(JobFrame.job_id == bindparam("job"), JobFrame.sequence == bindparam("sequence"),
+           JobFrame.frame == bindparam("frame"))
+    .order_by(JobFrame.position)
+    .limit(1)
+)  # fmt: skip
+_JOB_FRAMES_PAGE = (
+    select(JobFrame.position, JobFrame.sequence, JobFrame.frame, JobFrame.stamp)
+    .where(JobFrame.job_id == bindparam("job"))
+    .order_by(JobFrame.position)
+    .offset(bindparam("offset"))
+    .limit(bindparam("limit"))
+)
+_LIVE_OF_SLOT_ROWS = _live_marks_where(JobMark.slot_id == bindparam("slot"))
+_LIVE_OF_SLOT = _LIVE_OF_SLOT_ROWS.subquery()
+_SEEN = select(func.count()).select_from(select(_LIVE_OF_SLOT.c.sequence, _LIVE_OF_SLOT.c.frame).distinct().subquery())
+_SAID_OF_FRAME = _live_marks_where(
+    JobMark.slot_id == bindparam("slot"), JobMark.sequence == bindparam("sequence"), JobMark.frame == bindparam("frame")
+)
+_RENEW = update(SLOTS).where(SLOTS.c.id == bindparam("slot")).values(active_at=bindparam("now"))
+
+
+def _frame_record(row: Any, said: set[str] | None) -> JobFrameRecord:
+    """A job frame's row with what a copy says of it (None: not looked at; an empty set: fine)."""
+    verdict = None if said is None else ("flagged" if said else "fine")
+    return JobFrameRecord(position=row.position, sequence=row.sequence, frame=row.frame, stamp=row.stamp,
+                          verdict=verdict, reasons=sorted(said or ()))  # fmt: skip
 
 
 def _verdicts(rows: Iterable[Any]) -> dict[int, dict[tuple[str, int], set[str]]]:
@@ -252,44 +295,49 @@ class JobsPart(StoreCore):
             s.flush()
             return self._job_records(s, [job], now)[0]
 
+    def _my_slot(self, s: Session, actor: Actor | None, job_id: int, now: datetime) -> tuple[int, Any | None]:
+        """The job's frame count and the live slot ``actor`` holds in it (id, seat), if any; NotFound when
+        there is no such job. One query: this is asked on every frame a person works."""
+        rows = s.execute(_MY_SLOTS, {"job": job_id, "who": actor.id if actor is not None else None}).all()
+        if not rows:
+            raise NotFound(f"no job {job_id}")
+        mine = next((r for r in rows if r.id is not None and _live(r, r.lease_s, now)), None)
+        return rows[0].frame_count, mine
+
     def job_frames(self, actor: Actor | None, job_id: int, *, offset: int = 0, limit: int = 1000) -> JobFramePage:
         """The job's frames in order, with what the copy ``actor`` holds says of each."""
         now = utcnow()
         with self._tx() as s:
-            job = s.get(Job, job_id)
-            if job is None:
-                raise NotFound(f"no job {job_id}")
-            mine = self._held(s, actor, job_id, now)[1] if actor is not None else None
-            verdicts = _verdicts(s.execute(_live_marks([mine.id]))).get(mine.id, {}) if mine else {}
-            rows = s.scalars(select(JobFrame).where(JobFrame.job_id == job_id).order_by(JobFrame.position)
-                             .offset(offset).limit(limit))  # fmt: skip
-            frames = []
-            for r in rows:
-                said = verdicts.get((r.sequence, r.frame))
-                verdict = None if said is None else ("flagged" if said else "fine")
-                frames.append(JobFrameRecord(position=r.position, sequence=r.sequence, frame=r.frame, stamp=r.stamp,
-                                             verdict=verdict, reasons=sorted(said or ())))  # fmt: skip
-            return JobFramePage(job=job_id, seat=mine.seat if mine else None, total=job.frame_count,
-                                seen=len(verdicts), offset=offset, frames=frames)  # fmt: skip
+            total, mine = self._my_slot(s, actor, job_id, now)
+            verdicts = _verdicts(s.execute(_LIVE_OF_SLOT_ROWS, {"slot": mine.id})).get(mine.id, {}) if mine else {}
+            rows = s.execute(_JOB_FRAMES_PAGE, {"job": job_id, "offset": offset, "limit": limit})
+            frames = [_frame_record(r, verdicts.get((r.sequence, r.frame))) for r in rows]
+            return JobFramePage(job=job_id, seat=mine.seat if mine else None, total=total, seen=len(verdicts),
+                                offset=offset, frames=frames)  # fmt: skip
 
     def mark_job_frame(self, actor: Actor, job_id: int, sequence: str, frame: int) -> JobFramePage:
         """ "Looked, fine": the frame is seen in your copy of the job; the lease is renewed. Conflict when you
-        hold no live copy (the lease ran out: take the job again)."""
+        hold no live copy (the lease ran out: take the job again). Answers what :meth:`job_frames` says of
+        that frame, from the same transaction."""
         now = utcnow()
         with self._tx(write=True) as s:
-            mine = self._held(s, actor, job_id, now)[1]
+            total, mine = self._my_slot(s, actor, job_id, now)
             if mine is None:
                 raise Conflict(f"you hold no copy of job {job_id}: your lease ran out or it was never yours; "
                                "take it again from the pool")  # fmt: skip
-            exists = s.scalar(select(JobFrame.position).where(JobFrame.job_id == job_id, JobFrame.sequence == sequence,
-                                                               JobFrame.frame == frame).limit(1))  # fmt: skip
-            if exists is None:
+            row = s.execute(_JOB_FRAME_AT, {"job": job_id, "sequence": sequence, "frame": frame}).first()
+            if row is None:
                 raise Invalid(f"{sequence} frame {frame} is not one of job {job_id}'s frames")
             self._insert_marks(s, [{"slot_id": mine.id, "sequence": sequence, "frame": frame,
                                     "annotator_id": actor.id, "verdict": "fine", "flag_id": "",
                                     "at": now}])  # fmt: skip
-            mine.active_at = now
-        return self.job_frames(actor, job_id, offset=int(exists), limit=1)
+            s.execute(_RENEW, {"slot": mine.id, "now": now})
+            # Only this frame's marks and a count: not every verdict of the copy, as a whole listing needs.
+            seen = s.scalar(_SEEN, {"slot": mine.id})
+            said = _verdicts(s.execute(_SAID_OF_FRAME, {"slot": mine.id, "sequence": sequence, "frame": frame}))
+            record = _frame_record(row, said.get(mine.id, {}).get((sequence, frame)))
+            return JobFramePage(job=job_id, seat=mine.seat, total=total, seen=int(seen or 0), offset=row.position,
+                                frames=[record])  # fmt: skip
 
     def _insert_marks(self, s: Session, rows: list[dict[str, Any]]) -> None:
         """Add marks; one already there (the same slot, frame and flag) stays as it was."""

@@ -15,7 +15,7 @@ import secrets
 from collections.abc import Callable
 from typing import Any
 
-from sqlalchemy import func, select, text, update
+from sqlalchemy import bindparam, func, select, text, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -71,6 +71,11 @@ from .records import (
 __all__ = ["Actor", "Conflict", "FlagInput", "Forbidden", "Invalid", "NotFound", "QAError", "QAStore", "Unavailable"]
 
 
+_BY_TOKEN = select(Annotator.id, Annotator.name, Annotator.role).where(
+    Annotator.token_hash == bindparam("hash"), Annotator.active
+)
+
+
 class QAStore(JobsPart, ExchangePart):
     """The one facade: annotators, reasons, flags, reviews, audit, releases and triage here; jobs, agreement
     and progress in :mod:`.jobs`; export and import in :mod:`.exchange`. One store per process;
@@ -118,10 +123,11 @@ class QAStore(JobsPart, ExchangePart):
 
     def authenticate(self, token: str) -> Actor | None:
         """Who holds this token, asked of the database every time: a revoked token stops at once, even
-        when another process (``annotators revoke``) revoked it. One indexed lookup."""
-        with self._tx() as s:
-            a = s.scalar(select(Annotator).where(Annotator.token_hash == token_hash(token), Annotator.active))
-            return Actor(a.id, a.name, a.role) if a else None
+        when another process (``annotators revoke``) revoked it. One indexed lookup, prebuilt, on a plain
+        connection: every request with a token makes it."""
+        with self._read_connection() as conn:
+            row = conn.execute(_BY_TOKEN, {"hash": token_hash(token)}).first()
+        return Actor(row.id, row.name, row.role) if row else None
 
     def revoke_annotator(self, name: str) -> AnnotatorRecord:
         """Stop ``name``'s token from working. The annotator stays (their flags and the audit log name
@@ -278,22 +284,34 @@ class QAStore(JobsPart, ExchangePart):
     ) -> tuple[list[FlagRecord], int]:
         """Flags matching the filters, newest first, and how many match in all; each with its creator's
         name."""
-        q = select(Flag)
+        f = FLAGS.c
+        where: list[Any] = []
         if created_by is not None:
-            q = q.where(Flag.created_by == created_by)
+            where.append(f.created_by == created_by)
         if sequence:
-            q = q.where(Flag.sequence == sequence)
+            where.append(f.sequence == sequence)
         if status:
-            q = q.where(Flag.status == status)
+            where.append(f.status == status)
         if reason:
-            q = q.where(Flag.reason_code == reason)
+            where.append(f.reason_code == reason)
         if frame is not None:
-            q = q.where(Flag.frame_start <= frame, Flag.frame_end >= frame)
-        with self._tx() as s:
-            total = s.scalar(select(func.count()).select_from(q.subquery())) or 0
-            named = q.add_columns(Annotator.name).join(Annotator, Flag.created_by == Annotator.id, isouter=True)
-            rows = s.execute(named.order_by(Flag.created_at.desc(), Flag.id).offset(offset).limit(limit))
-            flags = [FlagRecord.model_validate({**r.as_dict(), "created_by_name": name}) for r, name in rows]
+            where += [f.frame_start <= frame, f.frame_end >= frame]
+        # Core rows, not ORM objects: the page asks this for every frame a person steps to.
+        q = (
+            select(FLAGS, Annotator.name.label("created_by_name"))
+            .outerjoin(Annotator, f.created_by == Annotator.id)
+            .where(*where)
+            .order_by(f.created_at.desc(), f.id)
+            .offset(offset)
+            .limit(limit)
+        )
+        with self._read_connection() as conn:
+            flags = [
+                FlagRecord.model_validate({k: plain(v) for k, v in row._mapping.items()}) for row in conn.execute(q)
+            ]
+            if offset == 0 and len(flags) < limit:  # the whole of it is here: no need to count
+                return flags, len(flags)
+            total = conn.scalar(select(func.count()).select_from(FLAGS).where(*where)) or 0
             return flags, int(total)
 
     def update_flag(self, actor: Actor, flag_id: str, version: int, changes: dict[str, Any]) -> FlagRecord:
