@@ -142,6 +142,12 @@ class Settings(BaseSettings):
         description="threads for expensive requests (0: one per core but one)",
     )
     work_queue: int = Field(16, ge=0, description="expensive requests that may wait; more get 503")
+    render_queue: int = Field(
+        256,
+        ge=0,
+        description="shipped images waiting to be coloured and encoded (a pool of their own, with the work "
+        "pool's thread count); more get 503",
+    )
     max_3d_clients: int = Field(32, ge=1, description="3D views connected at once")
 
     # Budgets and caches.
@@ -156,6 +162,9 @@ class Settings(BaseSettings):
         description="of the point budget, how many go to finer map levels near and in front of a view's camera",
     )
     response_cache_bytes: int = Field(256 * 2**20, ge=0, description="encoded images kept by the API")
+    listing_cache_bytes: int = Field(
+        64 * 2**20, ge=0, description="sequences' frame lists kept as JSON by the API (about 250 bytes a frame)"
+    )
     decoded_cache_bytes: int = Field(
         128 * 2**20,
         ge=0,

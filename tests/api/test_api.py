@@ -58,6 +58,25 @@ def test_frames_pages(client, ds):
     assert "depth_gt" not in page["frames"][1]["files"]
 
 
+def test_frame_pages_read_in_pieces_make_the_whole_list_kept_or_not(client, sample_root, tmp_path):
+    whole = client.get("/api/sequences/V-01/frames?limit=10000").json()
+    assert whole["total"] == len(whole["frames"]) == 107 and whole["offset"] == 0
+    pieces = [client.get(f"/api/sequences/V-01/frames?offset={k}&limit=10").json() for k in range(0, 110, 10)]
+    assert [f for p in pieces for f in p["frames"]] == whole["frames"]
+    assert [p["offset"] for p in pieces] == list(range(0, 110, 10)) and {p["total"] for p in pieces} == {107}
+    past = client.get("/api/sequences/V-01/frames?offset=500").json()
+    assert past["frames"] == [] and past["total"] == 107 and past["offset"] == 500
+    # A server with no room to keep frame lists makes each anew: the same answers.
+    settings = Settings(root=sample_root, db=f"sqlite:///{tmp_path / 'other.db'}", listing_cache_bytes=0)
+    unkept = local_client(create_app(settings))
+    assert unkept.get("/api/sequences/V-01/frames?limit=10000").json() == whole
+    assert unkept.get("/api/sequences/V-01/frames?offset=30&limit=7").json() == pieces[3] | {
+        "offset": 30,
+        "frames": whole["frames"][30:37],
+    }
+    assert len(unkept.app.state.ctx.listings) == 0 and len(client.app.state.ctx.listings) == 1
+
+
 def test_rgb_is_the_file_and_has_an_etag(client, ds):
     r = client.get("/api/sequences/V-01/frames/4/rgb")
     assert r.status_code == 200 and r.headers["content-type"] == "image/png"

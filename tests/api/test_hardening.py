@@ -16,6 +16,7 @@ import httpx
 import pytest
 import websockets
 
+from tests.utils.patience import PATIENCE_S
 from tests.utils.server import InProcessServer, Server, auth, local_client
 from tests.utils.viser_client import PROTOCOL, camera_message, pair
 from wildcross_viewer.cli import main
@@ -53,9 +54,12 @@ def test_a_revoked_token_is_refused_at_once_and_its_history_stays(sample_root, t
     _, token = app.state.ctx.store.add_annotator("bob", "annotator")
     flag = _flag(client, token)
     assert client.get("/api/me", headers=auth(token)).status_code == 200
+    panel = "/api/sequences/V-01/frames/1/depth?style=color"
+    assert client.get(panel, headers=auth(token)).status_code == 200  # now kept by the server
     assert main(["annotators", "revoke", "bob", "--db", db]) == 0  # another process, as a person does it
     assert "revoked bob" in capsys.readouterr().out
     assert client.get("/api/me", headers=auth(token)).status_code == 401, "refused at once, not after a TTL"
+    assert client.get(panel, headers=auth(token)).status_code == 401, "a kept image is no way around it"
     assert client.post("/api/flags", json={"id": str(uuid.uuid4()), "sequence": "V-01", "frame_start": 1,
                                            "reason": "other"}, headers=auth(token)).status_code == 401  # fmt: skip
     log = client.get(f"/api/audit?entity_id={flag['id']}").json()
@@ -168,6 +172,34 @@ def test_expensive_requests_beyond_the_queue_get_503_and_health_still_answers(sa
     assert health.status_code == 200, "health never waits behind the work"
     assert set(codes) <= {200, 503} and 200 in codes and 503 in codes, codes
     assert busy.headers["retry-after"] == "1" and "busy" in busy.json()["detail"]
+
+
+def test_the_shipped_images_are_served_while_the_work_pool_is_full(sample_root, tmp_path, monkeypatch):
+    settings = Settings(root=sample_root, db=f"sqlite:///{tmp_path / 'q.db'}", work_threads=1, work_queue=0)
+    app = build_app(settings, with_3d=False)
+    annotations, started, release = app.state.ctx.annotations, threading.Event(), threading.Event()
+    annotate = annotations.annotate
+
+    def held_annotation(*args, **kwargs):
+        started.set()
+        release.wait(PATIENCE_S)
+        return annotate(*args, **kwargs)
+
+    monkeypatch.setattr(annotations, "annotate", held_annotation)
+    with InProcessServer(app) as srv, ThreadPoolExecutor(1) as pool:
+        base = f"{srv.url}/api/sequences/V-01/frames"
+        held = pool.submit(httpx.get, f"{base}/2/annotation", timeout=PATIENCE_S)
+        assert started.wait(PATIENCE_S)
+        try:
+            refused = httpx.get(f"{base}/3/annotation", timeout=PATIENCE_S)
+            shipped = ("rgb", "depth?style=color", "depth?style=overlay", "normals?style=color", "depth?style=raw")
+            panels = [httpx.get(f"{base}/5/{p}", timeout=PATIENCE_S) for p in shipped]
+        finally:
+            release.set()
+        assert held.result().status_code == 200
+    assert refused.status_code == 503, "the pool for expensive work is full"
+    assert [p.status_code for p in panels] == [200] * 5, "the page's images do not wait for it"
+    assert all(p.headers["content-type"] == "image/png" and p.content for p in panels)
 
 
 # ----------------------------------------------------------------------------------- items 5 and 7

@@ -70,9 +70,11 @@ def create_app(
         store=store,
         annotations=annotations or OnDemand(settings.annotation_cache_bytes),
         cache=ByteLRU(settings.response_cache_bytes, len),
+        listings=ByteLRU(settings.listing_cache_bytes, lambda listing: listing.nbytes),
         decoded=ByteLRU(settings.decoded_cache_bytes, lambda a: int(a.nbytes)),
         flagging=Flagging(dataset, store),
         work=WorkPool(settings.work_threads or None, settings.work_queue),
+        renders=WorkPool(settings.work_threads or None, settings.render_queue, name="api-render"),
         truth=truth,
         scene=scene,
     )
@@ -160,3 +162,4 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     yield
     access.removeFilter(redact)
     app.state.ctx.work.shutdown()
+    app.state.ctx.renders.shutdown()

@@ -33,9 +33,11 @@ class Context:
     store: QAStore
     annotations: OnDemand
     cache: ByteLRU[str, bytes]  # encoded responses (images), shared by all clients
+    listings: ByteLRU[str, Any]  # sequences' frame lists as JSON (routes.sequences.FrameListing)
     decoded: ByteLRU[str, Any]  # decoded frame files (numpy arrays), for the pixel readout
     flagging: Flagging
     work: WorkPool  # expensive requests, bounded
+    renders: WorkPool  # the shipped images' colouring and encoding: quick, many at once for a team, bounded
     truth: TruthScorer | None = None  # scores annotations against a synthetic dataset's exact truth
     scene: SceneServer | None = None  # the 3D view; None when serving without it
 

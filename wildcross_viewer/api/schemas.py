@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Literal
 from uuid import UUID
 
+from fastapi import Response
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
 from pydantic.json_schema import SkipJsonSchema
 
@@ -20,6 +21,13 @@ ErrorOf = Literal["shipped", "annotation", "variant"]
 
 
 MAX_INT = 2**31 - 1  # integers go into 32-bit database columns; larger ones are refused as invalid
+
+
+def json_response(model: BaseModel, status_code: int = 200) -> Response:
+    """``model`` serialised once. A route returning the model itself has FastAPI dump it, validate that
+    against the response model and serialise it again (for a plain ``def`` route, in a second trip to the
+    thread pool): the hot routes answer this way instead, their ``response_model`` still the contract."""
+    return Response(model.model_dump_json().encode(), status_code=status_code, media_type="application/json")
 
 
 class Strict(BaseModel):

@@ -1,6 +1,8 @@
-"""Expensive work (on-demand annotation, image encoding, truth scores, thumbnails) runs here, in a pool
-of its own with a bounded queue, so cheap routes (health, listings, flag writes) never wait behind it.
-When the pool and its queue are full the request is answered 503 with Retry-After at once."""
+"""Expensive work (on-demand annotation, truth scores, error views, thumbnails) runs here, in a pool of its
+own with a bounded queue, so cheap routes (health, listings, flag writes) never wait behind it. The
+shipped images' colouring and encoding has a pool of its own too: each is quick, but a team stepping
+through frames asks for many at once, and they must neither wait behind an annotation nor be refused for
+one. When a pool and its queue are full the request is answered 503 with Retry-After at once."""
 
 from __future__ import annotations
 
@@ -22,11 +24,11 @@ class Busy(Exception):
 
 
 class WorkPool:
-    def __init__(self, threads: int | None = None, queue: int = 16):
+    def __init__(self, threads: int | None = None, queue: int = 16, *, name: str = "api-work"):
         # One core is left to the event loop and the cheap routes' threads.
         self.threads = threads or max(1, (os.cpu_count() or 1) - 1)
         self.limit = self.threads + queue  # running plus waiting
-        self._executor = ThreadPoolExecutor(self.threads, thread_name_prefix="api-work")
+        self._executor = ThreadPoolExecutor(self.threads, thread_name_prefix=name)
         self._taken = 0  # touched only on the event loop's thread: no lock needed
 
     @property

@@ -6,7 +6,7 @@ from collections.abc import Callable
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Response
-from fastapi.responses import JSONResponse, PlainTextResponse
+from fastapi.responses import PlainTextResponse
 from pydantic import ValidationError
 
 from ...dataset import Dataset, DatasetError
@@ -50,11 +50,11 @@ def add_reason(body: schemas.ReasonCreate, ctx: ContextDep, who: AdminActor) -> 
 
 
 @router.post("/flags", response_model=FlagRecord, status_code=201, responses={200: {"model": FlagRecord}, **CONFLICT})
-def create_flag(body: schemas.FlagCreate, ctx: ContextDep, who: AnnotatorActor) -> FlagRecord | JSONResponse:
+def create_flag(body: schemas.FlagCreate, ctx: ContextDep, who: AnnotatorActor) -> Response:
     """Flag one frame (``frame_start``) or a range (to ``frame_end``). 201 when new; 200 when the same
     ``id`` and content were posted before (a retry); 409 when the ``id`` belongs to another flag."""
     flag, created = ctx.flagging.create(who, id=str(body.id), **body.model_dump(exclude={"id"}))
-    return flag if created else JSONResponse(flag.model_dump(), status_code=200)
+    return schemas.json_response(flag, status_code=201 if created else 200)
 
 
 @router.get("/flags", response_model=schemas.FlagPage, dependencies=[Depends(reader)])
@@ -67,7 +67,7 @@ def list_flags(
     created_by: Annotated[int | None, Query(ge=1, le=schemas.MAX_INT, description="an annotator's id")] = None,
     offset: Offset = 0,
     limit: Limit = 100,
-) -> schemas.FlagPage:
+) -> Response:
     """Flags matching the filters, newest first (so ``created_by=<your id>&status=open&limit=1`` is the
     flag an undo withdraws)."""
     flags, total = ctx.store.list_flags(
@@ -79,7 +79,7 @@ def list_flags(
         offset=offset,
         limit=limit,
     )
-    return schemas.FlagPage(total=total, offset=offset, flags=flags)
+    return schemas.json_response(schemas.FlagPage(total=total, offset=offset, flags=flags))
 
 
 @router.get("/flags/{flag_id}", response_model=FlagDetail, dependencies=[Depends(reader)])

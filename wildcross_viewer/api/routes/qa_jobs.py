@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Path, Query
+from fastapi import APIRouter, Depends, HTTPException, Path, Query, Response
 from fastapi.responses import FileResponse
 
 from ...qa.records import Agreement, JobFramePage, JobRecord
@@ -87,9 +87,9 @@ def job_frames(
     who: MaybeActor,
     offset: Annotated[int, Query(ge=0, le=schemas.MAX_INT)] = 0,
     limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
-) -> JobFramePage:
+) -> Response:
     """The job's frames in working order, each with what your copy says of it (fine, flagged, not yet)."""
-    return ctx.store.job_frames(who, job_id, offset=offset, limit=limit)
+    return schemas.json_response(ctx.store.job_frames(who, job_id, offset=offset, limit=limit))
 
 
 @router.post("/jobs/{job_id}/lease", response_model=JobRecord, responses=CONFLICT)
@@ -105,9 +105,9 @@ def leave_job(job_id: JobId, ctx: ContextDep, who: AnnotatorActor) -> JobRecord:
 
 
 @router.post("/jobs/{job_id}/fine", response_model=JobFramePage, responses=CONFLICT)
-def mark_fine(job_id: JobId, body: schemas.JobFine, ctx: ContextDep, who: AnnotatorActor) -> JobFramePage:
+def mark_fine(job_id: JobId, body: schemas.JobFine, ctx: ContextDep, who: AnnotatorActor) -> Response:
     """ "Looked, fine": the frame counts as seen in your copy (flagging one of the job's frames does too)."""
-    return ctx.store.mark_job_frame(who, job_id, body.sequence, body.frame)
+    return schemas.json_response(ctx.store.mark_job_frame(who, job_id, body.sequence, body.frame))
 
 
 @router.get("/jobs/{job_id}/agreement", response_model=Agreement, dependencies=[Depends(reader)])

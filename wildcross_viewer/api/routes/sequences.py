@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+from array import array
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
 
 from ...annotate import DEFAULT_METHOD, Annotation, AnnotationParams
 from ...annotate.truth import TruthScore
@@ -54,9 +56,20 @@ def _file_version(seq: Sequence, kind: FileKind | Literal["submap"], i: int, var
     return f"{st.st_size}-{st.st_mtime_ns}"
 
 
-async def _cached(request: Request, ctx: Context, key: str, media_type: str, make: Callable[[], bytes]) -> Response:
+Maker = Callable[[], bytes]
+
+
+async def _cached(
+    request: Request,
+    ctx: Context,
+    key: str,
+    media_type: str,
+    make: Maker,
+    *,
+    run: Callable[[Maker], Awaitable[bytes]] | None = None,
+) -> Response:
     """Serve ``make()`` with an ETag; 304 when the client has it; encoded bytes kept in the LRU cache, and
-    made in the work pool (503 when it is full)."""
+    made by ``run`` (default: in the work pool; 503 when it is full). A cached answer waits for no pool."""
     etag = '"' + hashlib.sha1(key.encode()).hexdigest()[:20] + '"'
     extra = {"ETag": etag, "Cache-Control": "private, max-age=3600"}
     if request.headers.get("if-none-match") == etag:
@@ -64,10 +77,16 @@ async def _cached(request: Request, ctx: Context, key: str, media_type: str, mak
     data = ctx.cache.get(etag)
     if data is None:
         try:
-            data = await ctx.work.run(lambda: ctx.cache.get_or_make(etag, make))
+            data = await (run or ctx.work.run)(lambda: ctx.cache.get_or_make(etag, make))
         except DatasetError as e:
             raise HTTPException(404, str(e)) from e
     return Response(data, media_type=media_type, headers=extra)
+
+
+def _shipped_run(ctx: Context, as_is: bool) -> Callable[[Maker], Awaitable[bytes]]:
+    """How a shipped file's image is made: the file as it is is a read (in the cheap routes' threads);
+    coloured or re-encoded, in the render pool."""
+    return run_in_threadpool if as_is else ctx.renders.run
 
 
 def _info(seq: Sequence) -> schemas.SequenceInfo:
@@ -109,30 +128,61 @@ def get_sequence(seq: SequenceDep) -> schemas.SequenceInfo:
     return _info(seq)
 
 
+@dataclass(frozen=True)
+class FrameListing:
+    """A sequence's frames as JSON, made once: a sequence's frames and files are fixed when the dataset is
+    opened, and validating and serialising a model per frame on every request cost the listing most of its
+    time. ``body`` is the frames' JSON objects joined by commas; frame k's is ``body[starts[k]:ends[k]]``."""
+
+    body: bytes
+    starts: array[int]
+    ends: array[int]
+
+    @property
+    def nbytes(self) -> int:
+        return len(self.body) + self.starts.itemsize * (len(self.starts) + len(self.ends))
+
+    def page(self, sequence: str, offset: int, limit: int) -> bytes:
+        """The bytes of a :class:`schemas.FramePage` of frames ``offset`` … ``offset + limit - 1``."""
+        last = min(offset + limit, len(self.starts)) - 1
+        frames = self.body[self.starts[offset] : self.ends[last]] if offset <= last else b""
+        head = schemas.FramePage(sequence=sequence, total=len(self.starts), offset=offset, frames=[])
+        return head.model_dump_json().encode()[: -len(b"[]}")] + b"[" + frames + b"]}"
+
+
+def _frame_listing(seq: Sequence) -> FrameListing:
+    frames = seq.frames
+    quats = matrix_to_quat(np.array([f.T_world_cam[:3, :3] for f in frames]).reshape(-1, 3, 3))
+    parts = [
+        schemas.FrameInfo(
+            index=f.index,
+            stamp=f.stamp,
+            t=f.t,
+            position=f.T_world_cam[:3, 3].tolist(),
+            quaternion=q.tolist(),
+            files=[k for k in FILE_KINDS if seq.has_file(k, f.index)],
+        )
+        .model_dump_json()
+        .encode()
+        for f, q in zip(frames, quats, strict=True)
+    ]
+    starts, ends, at = array("q"), array("q"), 0
+    for part in parts:
+        starts.append(at)
+        ends.append(at + len(part))
+        at += len(part) + 1  # the comma
+    return FrameListing(b",".join(parts), starts, ends)
+
+
 @router.get("/{name}/frames", response_model=schemas.FramePage)
 def list_frames(
     seq: SequenceDep,
+    ctx: ContextDep,
     offset: Annotated[int, Query(ge=0)] = 0,
     limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
-) -> schemas.FramePage:
-    frames = seq.frames[offset : offset + limit]
-    quats = matrix_to_quat(np.array([f.T_world_cam[:3, :3] for f in frames]).reshape(-1, 3, 3))
-    return schemas.FramePage(
-        sequence=seq.name,
-        total=len(seq.frames),
-        offset=offset,
-        frames=[
-            schemas.FrameInfo(
-                index=f.index,
-                stamp=f.stamp,
-                t=f.t,
-                position=f.T_world_cam[:3, 3].tolist(),
-                quaternion=q.tolist(),
-                files=[k for k in FILE_KINDS if seq.has_file(k, f.index)],
-            )
-            for f, q in zip(frames, quats, strict=True)
-        ],
-    )
+) -> Response:
+    listing: FrameListing = ctx.listings.get_or_make(f"frames|{seq.path}", lambda: _frame_listing(seq))
+    return Response(listing.page(seq.name, offset, limit), media_type="application/json")
 
 
 @router.get("/{name}/frames/{i}/rgb", responses=IMAGE_RESPONSES, response_class=Response)
@@ -154,7 +204,8 @@ async def frame_rgb(
         rgb = seq.load_rgb(i)
         return encode(shrink(rgb, width) if width is not None else rgb, format)
 
-    return await _cached(request, ctx, key, MEDIA[format], make)
+    as_is = format == "png" and width is None
+    return await _cached(request, ctx, key, MEDIA[format], make, run=_shipped_run(ctx, as_is))
 
 
 @router.get("/{name}/frames/{i}/depth", responses=IMAGE_RESPONSES, response_class=Response)
@@ -182,7 +233,7 @@ async def frame_depth(
         depth = seq.load_depth_gt(i) if truth else seq.load_depth(i, variant)
         return encode(depth_colour(depth, seq.load_rgb(i) if style == "overlay" else None))
 
-    return await _cached(request, ctx, key, "image/png", make)
+    return await _cached(request, ctx, key, "image/png", make, run=_shipped_run(ctx, style == "raw"))
 
 
 @router.get("/{name}/frames/{i}/normals", responses=IMAGE_RESPONSES, response_class=Response)
@@ -208,7 +259,7 @@ async def frame_normals(
             return seq.read_file(kind, i, variant)
         return encode(normals_colour(seq.load_normals_gt(i) if truth else seq.load_normals(i, variant)))
 
-    return await _cached(request, ctx, key, "image/png", make)
+    return await _cached(request, ctx, key, "image/png", make, run=_shipped_run(ctx, style == "raw"))
 
 
 def _params(method: str, gamma: float | None, max_range: float) -> AnnotationParams:
