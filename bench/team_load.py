@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
+import json
 import os
 import statistics
 import sys
@@ -32,7 +34,6 @@ import uuid
 from collections import defaultdict
 from pathlib import Path
 
-import httpx
 import sqlalchemy as sa
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the tests' server helper
@@ -41,8 +42,90 @@ from wildcross_viewer.config import bundled_sample
 from wildcross_viewer.dataset import open_dataset
 from wildcross_viewer.qa import QAStore
 
+try:
+    from uvloop import run  # the server's event loop too: cheaper than asyncio's own
+except ImportError:
+    from asyncio import run
+
 PANELS = ("rgb", "depth?style=color", "depth?style=overlay", "normals?style=color")
 FLAG_EVERY_S = 10.0
+TIMEOUT_S = 60.0
+
+
+class NoAnswer(Exception):
+    """The connection failed or closed before a whole answer came, or the answer took over TIMEOUT_S."""
+
+
+class Answer:
+    def __init__(self, status_code: int, content: bytes):
+        self.status_code, self.content = status_code, content
+
+
+class Client:
+    """One person's browser: HTTP/1.1 with keep-alive on a few connections of its own, one request on each
+    at a time. Written for this benchmark instead of httpx, which spent about as much CPU per request as
+    the server took to answer it, on the same two cores."""
+
+    def __init__(self, url: str, headers: dict[str, str] | None = None):
+        host, port = url.removeprefix("http://").rsplit(":", 1)
+        self.host, self.port = host, int(port)
+        fields = {"Host": f"{host}:{port}", **(headers or {})}
+        self.head = "".join(f"{k}: {v}\r\n" for k, v in fields.items())
+        self.idle: list[tuple[asyncio.StreamReader, asyncio.StreamWriter]] = []
+
+    async def get(self, path: str) -> Answer:
+        return await self.request("GET", path)
+
+    async def post(self, path: str, body: object) -> Answer:
+        return await self.request("POST", path, json.dumps(body).encode())
+
+    async def request(self, method: str, path: str, body: bytes | None = None) -> Answer:
+        try:
+            return await asyncio.wait_for(self._request(method, path, body), TIMEOUT_S)
+        except (OSError, asyncio.IncompleteReadError, asyncio.LimitOverrunError, TimeoutError) as e:
+            raise NoAnswer(f"{method} {path}: {e!r}") from e
+
+    async def _request(self, method: str, path: str, body: bytes | None) -> Answer:
+        extra = "" if body is None else f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
+        message = f"{method} {path} HTTP/1.1\r\n{self.head}{extra}\r\n".encode() + (body or b"")
+        while self.idle:  # a kept connection the server may have closed meanwhile: then try the next
+            reader, writer = self.idle.pop()
+            writer.write(message)
+            try:
+                head = await reader.readuntil(b"\r\n\r\n")
+            except (OSError, asyncio.IncompleteReadError):
+                writer.close()
+                continue  # nothing was answered on it: the request was never taken
+            return await self._answer(reader, writer, head)
+        reader, writer = await asyncio.open_connection(self.host, self.port)
+        writer.write(message)
+        return await self._answer(reader, writer, await reader.readuntil(b"\r\n\r\n"))
+
+    async def _answer(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, head: bytes) -> Answer:
+        lines = head.decode("latin-1").split("\r\n")
+        status = int(lines[0].split(" ", 2)[1])
+        fields = {k.strip().lower(): v.strip() for k, _, v in (line.partition(":") for line in lines[1:] if line)}
+        if "content-length" in fields:
+            content = await reader.readexactly(int(fields["content-length"]))
+        elif fields.get("transfer-encoding") == "chunked":
+            parts = []
+            while size := int((await reader.readuntil(b"\r\n")).split(b";")[0], 16):
+                parts.append(await reader.readexactly(size))
+                await reader.readexactly(2)
+            await reader.readuntil(b"\r\n")
+            content = b"".join(parts)
+        else:
+            content = b"" if status in (204, 304) else await reader.read()
+        if fields.get("connection", "").lower() == "close" or reader.at_eof():
+            writer.close()
+        else:
+            self.idle.append((reader, writer))
+        return Answer(status, content)
+
+    async def close(self) -> None:
+        for _, writer in self.idle:
+            writer.close()
+        self.idle.clear()
 
 
 class Tally:
@@ -53,11 +136,11 @@ class Tally:
         self.flags: list[str] = []  # acknowledged
         self.marks: set[tuple[int, str, int]] = set()
 
-    async def timed(self, kind: str, call) -> httpx.Response | None:
+    async def timed(self, kind: str, call) -> Answer | None:
         t = time.perf_counter()
         try:
             r = await call
-        except httpx.HTTPError:
+        except NoAnswer:
             self.errors[kind] += 1
             self.statuses[kind][0] += 1  # no answer
             return None
@@ -69,41 +152,50 @@ class Tally:
 
 
 async def annotator(url: str, token: str, job: dict, frames: list[dict], tally: Tally, until: float, pause: float):
-    headers = {"Authorization": f"Bearer {token}"}
-    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=60) as c:
-        seq = frames[0]["sequence"]
-        await tally.timed("list frames", c.get(f"/api/sequences/{seq}/frames?offset=0&limit=10000"))
-        await tally.timed("job frames", c.get(f"/api/jobs/{job['id']}/frames?limit=10000"))
-        k, next_flag = 0, time.monotonic() + FLAG_EVERY_S * (hash(token) % 100) / 100
-        while time.monotonic() < until:
-            f = frames[k % len(frames)]
-            base = f"/api/sequences/{f['sequence']}/frames/{f['frame']}"
-            step = time.monotonic()
-            on_frame = f"/api/flags?sequence={f['sequence']}&frame={f['frame']}&limit=50"
-            await asyncio.gather(*(tally.timed("panel", c.get(f"{base}/{p}")) for p in PANELS),
-                                 tally.timed("frame flags", c.get(on_frame)))  # fmt: skip
-            if time.monotonic() >= next_flag:
-                next_flag += FLAG_EVERY_S
-                fid = str(uuid.uuid4())
-                body = {"id": fid, "sequence": f["sequence"], "frame_start": f["frame"], "reason": "other"}
-                r = await tally.timed("flag", c.post("/api/flags", json=body))
-                if r is not None and r.status_code == 201:
-                    tally.flags.append(fid)
-            else:
-                body = {"sequence": f["sequence"], "frame": f["frame"]}
-                r = await tally.timed("fine", c.post(f"/api/jobs/{job['id']}/fine", json=body))
-                if r is not None and r.status_code == 200:
-                    tally.marks.add((job["id"], f["sequence"], f["frame"]))
-            k += 1
-            if pause:
-                await asyncio.sleep(max(0.0, pause - (time.monotonic() - step)))
+    c = Client(url, {"Authorization": f"Bearer {token}"})
+    try:
+        await work(c, job, frames, tally, until, pause, token)
+    finally:
+        await c.close()
+
+
+async def work(c: Client, job: dict, frames: list[dict], tally: Tally, until: float, pause: float, token: str):
+    seq = frames[0]["sequence"]
+    await tally.timed("list frames", c.get(f"/api/sequences/{seq}/frames?offset=0&limit=10000"))
+    await tally.timed("job frames", c.get(f"/api/jobs/{job['id']}/frames?limit=10000"))
+    k, next_flag = 0, time.monotonic() + FLAG_EVERY_S * (hash(token) % 100) / 100
+    while time.monotonic() < until:
+        f = frames[k % len(frames)]
+        base = f"/api/sequences/{f['sequence']}/frames/{f['frame']}"
+        step = time.monotonic()
+        on_frame = f"/api/flags?sequence={f['sequence']}&frame={f['frame']}&limit=50"
+        await asyncio.gather(*(tally.timed("panel", c.get(f"{base}/{p}")) for p in PANELS),
+                             tally.timed("frame flags", c.get(on_frame)))  # fmt: skip
+        if time.monotonic() >= next_flag:
+            next_flag += FLAG_EVERY_S
+            fid = str(uuid.uuid4())
+            body = {"id": fid, "sequence": f["sequence"], "frame_start": f["frame"], "reason": "other"}
+            r = await tally.timed("flag", c.post("/api/flags", body))
+            if r is not None and r.status_code == 201:
+                tally.flags.append(fid)
+        else:
+            body = {"sequence": f["sequence"], "frame": f["frame"]}
+            r = await tally.timed("fine", c.post(f"/api/jobs/{job['id']}/fine", body))
+            if r is not None and r.status_code == 200:
+                tally.marks.add((job["id"], f["sequence"], f["frame"]))
+        k += 1
+        if pause:
+            await asyncio.sleep(max(0.0, pause - (time.monotonic() - step)))
 
 
 async def monitor(url: str, tally: Tally, until: float) -> None:
-    async with httpx.AsyncClient(base_url=url, timeout=60) as c:
+    c = Client(url)
+    try:
         while time.monotonic() < until:
             await tally.timed("health", c.get("/api/health"))
             await asyncio.sleep(0.5)
+    finally:
+        await c.close()
 
 
 def pct(values: list[float], q: float) -> float:
@@ -120,6 +212,16 @@ def cpu_seconds(pid: int | None = None) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
 
 
+def waiting_seconds(pid: int) -> float:
+    """How long the threads of process ``pid`` were ready to run but waited for a core (Linux's schedstat,
+    summed over the threads alive now): what a machine busy with other work costs a server."""
+    total = 0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError, IndexError, ValueError):  # a thread that ended meanwhile
+            total += int((task / "schedstat").read_text().split()[1])
+    return total / 1e9
+
+
 def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict], frames: dict[int, list[dict]],
                  seconds: float, pause: float, store: QAStore) -> None:  # fmt: skip
     tally = Tally()
@@ -130,10 +232,17 @@ def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict],
                              *(annotator(server.url, t, j, frames[j["id"]], tally, until, pause)
                                for t, j in zip(tokens, jobs, strict=True)))  # fmt: skip
 
-    started, client_cpu, server_cpu = time.perf_counter(), cpu_seconds(), cpu_seconds(server.proc.pid)
-    asyncio.run(main())
+    pid = server.proc.pid
+    started, client_cpu, server_cpu, server_wait = (
+        time.perf_counter(),
+        cpu_seconds(),
+        cpu_seconds(pid),
+        waiting_seconds(pid),
+    )
+    run(main())
     wall = time.perf_counter() - started
-    client_cpu, server_cpu = cpu_seconds() - client_cpu, cpu_seconds(server.proc.pid) - server_cpu
+    client_cpu, server_cpu = cpu_seconds() - client_cpu, cpu_seconds(pid) - server_cpu
+    server_wait = waiting_seconds(pid) - server_wait
     total = sum(len(v) for v in tally.times.values())
     print(f"\n== workload {name}: {len(tokens)} annotators, {seconds:g} s, "
           f"{'one frame a second' if pause else 'no pauses'}; load average {os.getloadavg()[0]:.2f}")  # fmt: skip
@@ -144,8 +253,9 @@ def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict],
         print(f"{kind:<12} {len(ms):>7} {pct(ms, 50):>8.1f} {pct(ms, 95):>8.1f} {tally.errors[kind]:>7}  {by}")
     print(f"throughput {total / wall:.0f} requests/s; errors {sum(tally.errors.values())}")
     # What bounds it on a shared machine: the load generator shares the cores with the server.
-    print(f"CPU over {wall:.0f} s: server {server_cpu:.1f} s ({100 * server_cpu / wall:.0f} % of a core), "
-          f"load generator {client_cpu:.1f} s ({100 * client_cpu / wall:.0f} %)")  # fmt: skip
+    print(f"CPU over {wall:.0f} s: server {server_cpu:.1f} s ({100 * server_cpu / wall:.0f} % of a core; its threads "
+          f"ready to run waited {server_wait:.1f} s for a core), load generator {client_cpu:.1f} s "
+          f"({100 * client_cpu / wall:.0f} %)")  # fmt: skip
     stored = {f.id for f in store.list_flags(limit=10**6)[0]}
     lost_flags = [f for f in tally.flags if f not in stored]
     with store.engine.connect() as conn:
