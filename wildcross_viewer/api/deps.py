@@ -42,8 +42,8 @@ class Context:
     scene: SceneServer | None = None  # the 3D view; None when serving without it
 
 
-# The dependencies below are async although they do no I/O worth awaiting: FastAPI runs a plain ``def``
-# dependency in its thread pool, and the hops cost more than the work (a dict lookup, or a cached token).
+# The dependencies below are async where they do no I/O (FastAPI runs a plain ``def`` dependency in its
+# thread pool, and the hop would cost more than a dict lookup), and plain where they ask the database.
 
 
 async def _context(request: Request) -> Context:
@@ -55,9 +55,12 @@ ContextDep = Annotated[Context, Depends(_context)]
 _bearer = HTTPBearer(auto_error=False)
 
 
-async def _optional_actor(
+def _optional_actor(
     creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)], ctx: ContextDep
 ) -> Actor | None:
+    # In the request threads, not on the event loop: each database call lets go of the interpreter lock,
+    # and under load the loop then waited for the busy request threads to hand it back, on every request
+    # with a token (an image from the cache too).
     if creds is None:
         return None
     actor = ctx.store.authenticate(creds.credentials)

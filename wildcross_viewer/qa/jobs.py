@@ -100,6 +100,15 @@ _JOB_FRAMES_PAGE = (
     .offset(bindparam("offset"))
     .limit(bindparam("limit"))
 )
+_HELD_BY = (
+    select(JobSlot.id, JobSlot.job_id, JobSlot.annotator_id, JobSlot.active_at, Job.lease_s)
+    .join(Job, Job.id == JobSlot.job_id)
+    .where(JobSlot.annotator_id == bindparam("who"))
+)
+_JOB_FRAMES_IN = select(JobFrame.frame).where(
+    JobFrame.job_id == bindparam("job"), JobFrame.sequence == bindparam("sequence"),
+    JobFrame.frame >= bindparam("start"), JobFrame.frame <= bindparam("end")
+)  # fmt: skip
 _LIVE_OF_SLOT_ROWS = _live_marks_where(JobMark.slot_id == bindparam("slot"))
 _LIVE_OF_SLOT = _LIVE_OF_SLOT_ROWS.subquery()
 _SEEN = select(func.count()).select_from(select(_LIVE_OF_SLOT.c.sequence, _LIVE_OF_SLOT.c.frame).distinct().subquery())
@@ -318,26 +327,29 @@ class JobsPart(StoreCore):
     def mark_job_frame(self, actor: Actor, job_id: int, sequence: str, frame: int) -> JobFramePage:
         """ "Looked, fine": the frame is seen in your copy of the job; the lease is renewed. Conflict when you
         hold no live copy (the lease ran out: take the job again). Answers what :meth:`job_frames` says of
-        that frame, from the same transaction."""
+        that frame now."""
         now = utcnow()
+        # SQLite takes one writer at a time: what need not be in the writing transaction is read around it (a
+        # job's frames never change; the answer is read after the commit, as the job's frame list would be).
+        with self._read_connection() as conn:
+            row = conn.execute(_JOB_FRAME_AT, {"job": job_id, "sequence": sequence, "frame": frame}).first()
         with self._tx(write=True) as s:
             total, mine = self._my_slot(s, actor, job_id, now)
             if mine is None:
                 raise Conflict(f"you hold no copy of job {job_id}: your lease ran out or it was never yours; "
                                "take it again from the pool")  # fmt: skip
-            row = s.execute(_JOB_FRAME_AT, {"job": job_id, "sequence": sequence, "frame": frame}).first()
             if row is None:
                 raise Invalid(f"{sequence} frame {frame} is not one of job {job_id}'s frames")
             self._insert_marks(s, [{"slot_id": mine.id, "sequence": sequence, "frame": frame,
                                     "annotator_id": actor.id, "verdict": "fine", "flag_id": "",
                                     "at": now}])  # fmt: skip
             s.execute(_RENEW, {"slot": mine.id, "now": now})
-            # Only this frame's marks and a count: not every verdict of the copy, as a whole listing needs.
-            seen = s.scalar(_SEEN, {"slot": mine.id})
-            said = _verdicts(s.execute(_SAID_OF_FRAME, {"slot": mine.id, "sequence": sequence, "frame": frame}))
-            record = _frame_record(row, said.get(mine.id, {}).get((sequence, frame)))
-            return JobFramePage(job=job_id, seat=mine.seat, total=total, seen=int(seen or 0), offset=row.position,
-                                frames=[record])  # fmt: skip
+        with self._read_connection() as conn:  # this frame's marks and a count, not every verdict of the copy
+            seen = conn.scalar(_SEEN, {"slot": mine.id})
+            said = _verdicts(conn.execute(_SAID_OF_FRAME, {"slot": mine.id, "sequence": sequence, "frame": frame}))
+        record = _frame_record(row, said.get(mine.id, {}).get((sequence, frame)))
+        return JobFramePage(job=job_id, seat=mine.seat, total=total, seen=int(seen or 0), offset=row.position,
+                            frames=[record])  # fmt: skip
 
     def _insert_marks(self, s: Session, rows: list[dict[str, Any]]) -> None:
         """Add marks; one already there (the same slot, frame and flag) stays as it was."""
@@ -352,20 +364,15 @@ class JobsPart(StoreCore):
         """A new flag on frames of a job its maker holds: those frames are seen (flagged) in that copy, and
         the lease is renewed. In the flag's own transaction."""
         now = utcnow()
-        held = s.execute(
-            select(JobSlot, Job.lease_s).join(Job, Job.id == JobSlot.job_id).where(JobSlot.annotator_id == actor.id)
-        ).all()
-        for slot, lease in held:
-            if not _live(slot, lease, now):
+        for slot in s.execute(_HELD_BY, {"who": actor.id}):
+            if not _live(slot, slot.lease_s, now):
                 continue
-            f = JobFrame
-            frames = s.scalars(select(f.frame).where(f.job_id == slot.job_id, f.sequence == sequence,
-                                                     f.frame >= start, f.frame <= end))  # fmt: skip
+            frames = s.scalars(_JOB_FRAMES_IN, {"job": slot.job_id, "sequence": sequence, "start": start, "end": end})
             rows = [{"slot_id": slot.id, "sequence": sequence, "frame": f, "annotator_id": actor.id,
                      "verdict": "flagged", "flag_id": flag_id, "at": now} for f in frames]  # fmt: skip
             if rows:
                 self._insert_marks(s, rows)
-                slot.active_at = now
+                s.execute(_RENEW, {"slot": slot.id, "now": now})
 
     # ------------------------------------------------------------------------------------- agreement
     def agreement(self, *, job_id: int | None = None, limit: int = 200) -> Agreement:

@@ -76,6 +76,15 @@ _BY_TOKEN = select(Annotator.id, Annotator.name, Annotator.role).where(
 )
 
 
+_OPEN_COVERING = (
+    select(Flag, Annotator.name)
+    .join(Annotator, Flag.created_by == Annotator.id, isouter=True)
+    .where(Flag.sequence == bindparam("sequence"), Flag.reason_code == bindparam("reason"), Flag.status == "open",
+           Flag.frame_start <= bindparam("start"), Flag.frame_end >= bindparam("end"), Flag.id != bindparam("id"))
+    .limit(1)
+)  # fmt: skip
+
+
 class QAStore(JobsPart, ExchangePart):
     """The one facade: annotators, reasons, flags, reviews, audit, releases and triage here; jobs, agreement
     and progress in :mod:`.jobs`; export and import in :mod:`.exchange`. One store per process;
@@ -237,14 +246,8 @@ class QAStore(JobsPart, ExchangePart):
         if not self.is_sqlite:
             digest = hashlib.sha1(f"{sequence}\0{reason}".encode()).digest()
             s.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": int.from_bytes(digest[:8], "big", signed=True)})
-        q = (
-            select(Flag, Annotator.name)
-            .join(Annotator, Flag.created_by == Annotator.id, isouter=True)
-            .where(Flag.sequence == sequence, Flag.reason_code == reason, Flag.status == "open",
-                   Flag.frame_start <= start, Flag.frame_end >= end, Flag.id != flag_id)
-            .limit(1)
-        )  # fmt: skip
-        row = s.execute(q).first()
+        args = {"sequence": sequence, "reason": reason, "start": start, "end": end, "id": flag_id}
+        row = s.execute(_OPEN_COVERING, args).first()
         if row is None:
             return
         flag, name = row
