@@ -175,13 +175,17 @@ def _frame_listing(seq: Sequence) -> FrameListing:
 
 
 @router.get("/{name}/frames", response_model=schemas.FramePage)
-def list_frames(
+async def list_frames(
     seq: SequenceDep,
     ctx: ContextDep,
     offset: Annotated[int, Query(ge=0)] = 0,
     limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
 ) -> Response:
-    listing: FrameListing = ctx.listings.get_or_make(f"frames|{seq.path}", lambda: _frame_listing(seq))
+    """A page of the sequence's frames: their stamps, poses and which files each has."""
+    key = f"frames|{seq.path}"
+    listing: FrameListing | None = ctx.listings.get(key)
+    if listing is None:  # made in a thread: a long sequence takes a while; kept, it is answered on the loop
+        listing = await run_in_threadpool(ctx.listings.get_or_make, key, lambda: _frame_listing(seq))
     return Response(listing.page(seq.name, offset, limit), media_type="application/json")
 
 
