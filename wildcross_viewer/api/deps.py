@@ -42,8 +42,8 @@ class Context:
     scene: SceneServer | None = None  # the 3D view; None when serving without it
 
 
-# The dependencies below are async where they do no I/O (FastAPI runs a plain ``def`` dependency in its
-# thread pool, and the hop would cost more than a dict lookup), and plain where they ask the database.
+# The dependencies below are async: FastAPI runs a plain ``def`` dependency in its thread pool, and the hop
+# costs more than a dict lookup. Only a token's lookup, a database call, goes there.
 
 
 async def _context(request: Request) -> Context:
@@ -55,15 +55,15 @@ ContextDep = Annotated[Context, Depends(_context)]
 _bearer = HTTPBearer(auto_error=False)
 
 
-def _optional_actor(
+async def _optional_actor(
     creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)], ctx: ContextDep
 ) -> Actor | None:
+    if creds is None:
+        return None
     # In the request threads, not on the event loop: each database call lets go of the interpreter lock,
     # and under load the loop then waited for the busy request threads to hand it back, on every request
     # with a token (an image from the cache too).
-    if creds is None:
-        return None
-    actor = ctx.store.authenticate(creds.credentials)
+    actor = await run_in_threadpool(ctx.store.authenticate, creds.credentials)
     if actor is None:
         raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
     return actor

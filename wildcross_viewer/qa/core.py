@@ -117,6 +117,7 @@ class StoreCore:
             self.engine = create_engine(url, pool_pre_ping=True, pool_size=20, max_overflow=30)
         self._write_lock = threading.Lock()
         self._reason_codes: set[str] = set()
+        self._compiled: dict[Any, Any] = {}  # prebuilt statements, compiled for this database (a handful)
         self._read = sessionmaker(self.engine, expire_on_commit=False)
         self._write = sessionmaker(self.engine.execution_options(wcv_write=True), expire_on_commit=False)
         if migrate:
@@ -159,6 +160,27 @@ class StoreCore:
                 yield conn
         except OperationalError as e:
             raise Unavailable(f"the QA database cannot be read: {e.orig}") from e
+
+    def _read_row(self, statement: Any, params: dict[str, Any]) -> tuple[Any, ...] | None:
+        """The first row of a prebuilt ``statement`` (plain columns, no type conversions), straight on the
+        driver's connection: no transaction of ours around one SELECT (on SQLite, where BEGIN and ROLLBACK
+        are two more calls, each letting go of the interpreter lock). For the lookups every request makes."""
+        compiled = self._compiled.get(statement)
+        if compiled is None:
+            compiled = self._compiled[statement] = statement.compile(dialect=self.engine.dialect)
+        args: Any = [params[name] for name in compiled.positiontup or ()] if compiled.positional else params
+        try:
+            conn = self.engine.raw_connection()
+            try:
+                cur = conn.cursor()
+                cur.execute(str(compiled), args)
+                row = cur.fetchone()
+                cur.close()
+            finally:
+                conn.close()  # back to the pool, which ends what the driver began (PostgreSQL)
+        except (OperationalError, self.engine.dialect.loaded_dbapi.OperationalError) as e:
+            raise Unavailable(f"the QA database cannot be read: {getattr(e, 'orig', e)}") from e
+        return tuple(row) if row is not None else None
 
     def _check_file(self) -> None:
         """Unavailable unless the SQLite file is still the one opened (not removed, not replaced) and may be

@@ -132,11 +132,10 @@ class QAStore(JobsPart, ExchangePart):
 
     def authenticate(self, token: str) -> Actor | None:
         """Who holds this token, asked of the database every time: a revoked token stops at once, even
-        when another process (``annotators revoke``) revoked it. One indexed lookup, prebuilt, on a plain
-        connection: every request with a token makes it."""
-        with self._read_connection() as conn:
-            row = conn.execute(_BY_TOKEN, {"hash": token_hash(token)}).first()
-        return Actor(row.id, row.name, row.role) if row else None
+        when another process (``annotators revoke``) revoked it. One indexed lookup, prebuilt, straight on
+        the driver: every request with a token makes it."""
+        row = self._read_row(_BY_TOKEN, {"hash": token_hash(token)})
+        return Actor(*row) if row else None
 
     def revoke_annotator(self, name: str) -> AnnotatorRecord:
         """Stop ``name``'s token from working. The annotator stays (their flags and the audit log name
