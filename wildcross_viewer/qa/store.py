@@ -8,6 +8,7 @@ role or state the life cycle refuses, a duplicate) is audited too. The connectio
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import io
 import json
@@ -83,6 +84,30 @@ _OPEN_COVERING = (
            Flag.frame_start <= bindparam("start"), Flag.frame_end >= bindparam("end"), Flag.id != bindparam("id"))
     .limit(1)
 )  # fmt: skip
+
+
+@functools.cache  # one per set of filters given: 32 at most
+def _flag_queries(filters: tuple[str, ...]) -> tuple[Any, Any]:
+    """A page of flags (newest first, each with its creator's name; Core rows, not ORM objects: the page asks
+    for a frame's flags on every frame a person steps to) and their count, for these filters, prebuilt."""
+    f = FLAGS.c
+    conditions = {
+        "created_by": [f.created_by == bindparam("created_by")],
+        "sequence": [f.sequence == bindparam("sequence")],
+        "status": [f.status == bindparam("status")],
+        "reason": [f.reason_code == bindparam("reason")],
+        "frame": [f.frame_start <= bindparam("frame"), f.frame_end >= bindparam("frame")],
+    }
+    where = [c for name in filters for c in conditions[name]]
+    page = (
+        select(FLAGS, Annotator.name.label("created_by_name"))
+        .outerjoin(Annotator, f.created_by == Annotator.id)
+        .where(*where)
+        .order_by(f.created_at.desc(), f.id)
+        .offset(bindparam("offset"))
+        .limit(bindparam("limit"))
+    )
+    return page, select(func.count()).select_from(FLAGS).where(*where)
 
 
 class QAStore(JobsPart, ExchangePart):
@@ -286,35 +311,17 @@ class QAStore(JobsPart, ExchangePart):
     ) -> tuple[list[FlagRecord], int]:
         """Flags matching the filters, newest first, and how many match in all; each with its creator's
         name."""
-        f = FLAGS.c
-        where: list[Any] = []
-        if created_by is not None:
-            where.append(f.created_by == created_by)
-        if sequence:
-            where.append(f.sequence == sequence)
-        if status:
-            where.append(f.status == status)
-        if reason:
-            where.append(f.reason_code == reason)
-        if frame is not None:
-            where += [f.frame_start <= frame, f.frame_end >= frame]
-        # Core rows, not ORM objects: the page asks this for every frame a person steps to.
-        q = (
-            select(FLAGS, Annotator.name.label("created_by_name"))
-            .outerjoin(Annotator, f.created_by == Annotator.id)
-            .where(*where)
-            .order_by(f.created_at.desc(), f.id)
-            .offset(offset)
-            .limit(limit)
-        )
+        given = {"created_by": created_by, "sequence": sequence or None, "status": status or None,
+                 "reason": reason or None, "frame": frame}  # fmt: skip
+        filters = tuple(name for name, value in given.items() if value is not None)
+        page, count = _flag_queries(filters)
+        params = {name: given[name] for name in filters}
         with self._read_connection() as conn:
-            flags = [
-                FlagRecord.model_validate({k: plain(v) for k, v in row._mapping.items()}) for row in conn.execute(q)
-            ]
+            rows = conn.execute(page, {**params, "offset": offset, "limit": limit})
+            flags = [FlagRecord.model_validate({k: plain(v) for k, v in row._mapping.items()}) for row in rows]
             if offset == 0 and len(flags) < limit:  # the whole of it is here: no need to count
                 return flags, len(flags)
-            total = conn.scalar(select(func.count()).select_from(FLAGS).where(*where)) or 0
-            return flags, int(total)
+            return flags, int(conn.scalar(count, params) or 0)
 
     def update_flag(self, actor: Actor, flag_id: str, version: int, changes: dict[str, Any]) -> FlagRecord:
         """Change a flag if ``version`` is the one stored (optimistic concurrency) and the life cycle
