@@ -119,9 +119,11 @@ def _serve(settings: Settings, sock: socket.socket, *, with_3d: bool, log_level:
     print(f"runs:     {settings.runs} (the failure browser at /eval)")
     print("\n".join(describe_index(dataset)))  # from the index, or what to run to have one
     print(f"open http://{shown}:{bound}/", flush=True)
-    # Expensive work runs in threads that hold the interpreter lock between numpy calls; handing it over
-    # every millisecond instead of every five keeps health, listings and flag writes quick meanwhile.
-    sys.setswitchinterval(0.001)
+    # Expensive work and the request threads hold the interpreter lock between their calls out of Python,
+    # and the event loop waits for it after each of its own (every socket read and write): handing it over
+    # every 0.2 ms instead of every five keeps health, listings and flag writes quick meanwhile (under 50
+    # annotators, a sixth more requests/s and the images' p95 halved against every millisecond).
+    sys.setswitchinterval(0.0002)
     # The only websocket is the 3D view's: a browser's message larger than it ever sends is refused
     # from its header, before uvicorn assembles it.
     config = uvicorn.Config(app, log_level=log_level, ws_max_size=MAX_BROWSER_MESSAGE)
