@@ -122,7 +122,7 @@ def _serve(settings: Settings, sock: socket.socket, *, with_3d: bool, log_level:
     # Expensive work and the request threads hold the interpreter lock between their calls out of Python,
     # and the event loop waits for it after each of its own (every socket read and write): handing it over
     # every 0.2 ms instead of every five keeps health, listings and flag writes quick meanwhile (under 50
-    # annotators, a sixth more requests/s and the images' p95 halved against every millisecond).
+    # annotators, a sixth more requests/s and the images' p95 two fifths lower than with every millisecond).
     sys.setswitchinterval(0.0002)
     # The only websocket is the 3D view's: a browser's message larger than it ever sends is refused
     # from its header, before uvicorn assembles it.
