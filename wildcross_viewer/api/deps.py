@@ -33,15 +33,17 @@ class Context:
     store: QAStore
     annotations: OnDemand
     cache: ByteLRU[str, bytes]  # encoded responses (images), shared by all clients
+    listings: ByteLRU[str, Any]  # sequences' frame lists as JSON (routes.sequences.FrameListing)
     decoded: ByteLRU[str, Any]  # decoded frame files (numpy arrays), for the pixel readout
     flagging: Flagging
     work: WorkPool  # expensive requests, bounded
+    renders: WorkPool  # the shipped images' colouring and encoding: quick, many at once for a team, bounded
     truth: TruthScorer | None = None  # scores annotations against a synthetic dataset's exact truth
     scene: SceneServer | None = None  # the 3D view; None when serving without it
 
 
-# The dependencies below are async although they do no I/O worth awaiting: FastAPI runs a plain ``def``
-# dependency in its thread pool, and the hops cost more than the work (a dict lookup, or a cached token).
+# The dependencies below are async: FastAPI runs a plain ``def`` dependency in its thread pool, and the hop
+# costs more than a dict lookup. Only a token's lookup, a database call, goes there.
 
 
 async def _context(request: Request) -> Context:
@@ -66,8 +68,11 @@ async def _optional_actor(
     if creds is None:
         cookie = request.cookies.get(READ_COOKIE) if request.method in READ_METHODS else None
         # A revoked or unknown cookie reads as nobody: where reads are open the page reads on.
-        return ctx.store.authenticate(cookie) if cookie else None
-    actor = ctx.store.authenticate(creds.credentials)
+        return await run_in_threadpool(ctx.store.authenticate, cookie) if cookie else None
+    # In the request threads, not on the event loop: each database call lets go of the interpreter lock,
+    # and under load the loop then waited for the busy request threads to hand it back, on every request
+    # with a token (an image from the cache too).
+    actor = await run_in_threadpool(ctx.store.authenticate, creds.credentials)
     if actor is None:
         raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
     return actor

@@ -8,6 +8,7 @@ role or state the life cycle refuses, a duplicate) is audited too. The connectio
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import io
 import json
@@ -15,7 +16,7 @@ import secrets
 from collections.abc import Callable
 from typing import Any
 
-from sqlalchemy import func, select, text, update
+from sqlalchemy import bindparam, func, select, text, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -71,6 +72,45 @@ from .records import (
 __all__ = ["Actor", "Conflict", "FlagInput", "Forbidden", "Invalid", "NotFound", "QAError", "QAStore", "Unavailable"]
 
 
+_BY_TOKEN = select(Annotator.id, Annotator.name, Annotator.role).where(
+    Annotator.token_hash == bindparam("hash"), Annotator.active
+)
+
+
+_OPEN_COVERING = (
+    select(Flag, Annotator.name, Reason.label)
+    .join(Annotator, Flag.created_by == Annotator.id, isouter=True)
+    .join(Reason, Flag.reason_code == Reason.code, isouter=True)
+    .where(Flag.sequence == bindparam("sequence"), Flag.reason_code == bindparam("reason"), Flag.status == "open",
+           Flag.frame_start <= bindparam("start"), Flag.frame_end >= bindparam("end"), Flag.id != bindparam("id"))
+    .limit(1)
+)  # fmt: skip
+
+
+@functools.cache  # one per set of filters given: 32 at most
+def _flag_queries(filters: tuple[str, ...]) -> tuple[Any, Any]:
+    """A page of flags (newest first, each with its creator's name; Core rows, not ORM objects: the page asks
+    for a frame's flags on every frame a person steps to) and their count, for these filters, prebuilt."""
+    f = FLAGS.c
+    conditions = {
+        "created_by": [f.created_by == bindparam("created_by")],
+        "sequence": [f.sequence == bindparam("sequence")],
+        "status": [f.status == bindparam("status")],
+        "reason": [f.reason_code == bindparam("reason")],
+        "frame": [f.frame_start <= bindparam("frame"), f.frame_end >= bindparam("frame")],
+    }
+    where = [c for name in filters for c in conditions[name]]
+    page = (
+        select(FLAGS, Annotator.name.label("created_by_name"))
+        .outerjoin(Annotator, f.created_by == Annotator.id)
+        .where(*where)
+        .order_by(f.created_at.desc(), f.id)
+        .offset(bindparam("offset"))
+        .limit(bindparam("limit"))
+    )
+    return page, select(func.count()).select_from(FLAGS).where(*where)
+
+
 class QAStore(JobsPart, ExchangePart):
     """The one facade: annotators, reasons, flags, reviews, audit, releases and triage here; jobs, agreement
     and progress in :mod:`.jobs`; export and import in :mod:`.exchange`. One store per process;
@@ -118,10 +158,10 @@ class QAStore(JobsPart, ExchangePart):
 
     def authenticate(self, token: str) -> Actor | None:
         """Who holds this token, asked of the database every time: a revoked token stops at once, even
-        when another process (``annotators revoke``) revoked it. One indexed lookup."""
-        with self._tx() as s:
-            a = s.scalar(select(Annotator).where(Annotator.token_hash == token_hash(token), Annotator.active))
-            return Actor(a.id, a.name, a.role) if a else None
+        when another process (``annotators revoke``) revoked it. One indexed lookup, prebuilt, straight on
+        the driver: every request with a token makes it."""
+        row = self._read_row(_BY_TOKEN, {"hash": token_hash(token)})
+        return Actor(*row) if row else None
 
     def revoke_annotator(self, name: str) -> AnnotatorRecord:
         """Stop ``name``'s token from working. The annotator stays (their flags and the audit log name
@@ -231,15 +271,8 @@ class QAStore(JobsPart, ExchangePart):
         if not self.is_sqlite:
             digest = hashlib.sha1(f"{sequence}\0{reason}".encode()).digest()
             s.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": int.from_bytes(digest[:8], "big", signed=True)})
-        q = (
-            select(Flag, Annotator.name, Reason.label)
-            .join(Annotator, Flag.created_by == Annotator.id, isouter=True)
-            .join(Reason, Flag.reason_code == Reason.code, isouter=True)
-            .where(Flag.sequence == sequence, Flag.reason_code == reason, Flag.status == "open",
-                   Flag.frame_start <= start, Flag.frame_end >= end, Flag.id != flag_id)
-            .limit(1)
-        )  # fmt: skip
-        row = s.execute(q).first()
+        args = {"sequence": sequence, "reason": reason, "start": start, "end": end, "id": flag_id}
+        row = s.execute(_OPEN_COVERING, args).first()
         if row is None:
             return
         flag, name, label = row
@@ -279,23 +312,17 @@ class QAStore(JobsPart, ExchangePart):
     ) -> tuple[list[FlagRecord], int]:
         """Flags matching the filters, newest first, and how many match in all; each with its creator's
         name."""
-        q = select(Flag)
-        if created_by is not None:
-            q = q.where(Flag.created_by == created_by)
-        if sequence:
-            q = q.where(Flag.sequence == sequence)
-        if status:
-            q = q.where(Flag.status == status)
-        if reason:
-            q = q.where(Flag.reason_code == reason)
-        if frame is not None:
-            q = q.where(Flag.frame_start <= frame, Flag.frame_end >= frame)
-        with self._tx() as s:
-            total = s.scalar(select(func.count()).select_from(q.subquery())) or 0
-            named = q.add_columns(Annotator.name).join(Annotator, Flag.created_by == Annotator.id, isouter=True)
-            rows = s.execute(named.order_by(Flag.created_at.desc(), Flag.id).offset(offset).limit(limit))
-            flags = [FlagRecord.model_validate({**r.as_dict(), "created_by_name": name}) for r, name in rows]
-            return flags, int(total)
+        given = {"created_by": created_by, "sequence": sequence or None, "status": status or None,
+                 "reason": reason or None, "frame": frame}  # fmt: skip
+        filters = tuple(name for name, value in given.items() if value is not None)
+        page, count = _flag_queries(filters)
+        params = {name: given[name] for name in filters}
+        with self._read_connection() as conn:
+            rows = conn.execute(page, {**params, "offset": offset, "limit": limit})
+            flags = [FlagRecord.model_validate({k: plain(v) for k, v in row._mapping.items()}) for row in rows]
+            if offset == 0 and len(flags) < limit:  # the whole of it is here: no need to count
+                return flags, len(flags)
+            return flags, int(conn.scalar(count, params) or 0)
 
     def update_flag(self, actor: Actor, flag_id: str, version: int, changes: dict[str, Any]) -> FlagRecord:
         """Change a flag if ``version`` is the one stored (optimistic concurrency) and the life cycle
