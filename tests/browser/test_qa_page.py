@@ -133,6 +133,7 @@ def test_playing_and_stepping_never_show_mixed_frames(browser, site):
     wait_until(page, "Number(document.querySelector('#frame-label').dataset.frame) >= 3")
     page.keyboard.press(" ")  # pause
     wait_until(page, "document.querySelector('#play').getAttribute('aria-label') === 'play'")
+    wait_until(page, SETTLED)  # a step in flight when it paused lands first
     playing_to = shown_frame(page)
     for _ in range(8):  # stepping faster than the panels load
         page.keyboard.press("ArrowRight")
