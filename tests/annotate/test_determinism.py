@@ -26,8 +26,15 @@ def _annotate(
 ) -> subprocess.Popen[bytes]:
     command = [sys.executable, "-m", "wildcross_viewer.cli", "annotate", str(root), "--sequence", SEQUENCE, *args]
     environment = {**os.environ, "WILDCROSS_CACHE": str(cache), **(env or {})}
+
+    def child() -> None:
+        # Ctrl-C must reach it however this suite was started: a shell's background job inherits SIGINT
+        # ignored, and Python then keeps ignoring it.
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        os.nice(nice)
+
     return subprocess.Popen(command, env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            preexec_fn=(lambda: os.nice(nice)) if nice else None)  # fmt: skip
+                            preexec_fn=child)  # fmt: skip
 
 
 def _outputs(root: Path) -> dict[str, bytes]:
