@@ -21,9 +21,7 @@ from wildcross_viewer.dataset import open_dataset
 SEQUENCE = "V-02"
 
 
-def _annotate(
-    root: Path, cache: Path, *args: str, env: dict[str, str] | None = None, nice: int = 0
-) -> subprocess.Popen[bytes]:
+def _annotate(root: Path, cache: Path, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
     command = [sys.executable, "-m", "wildcross_viewer.cli", "annotate", str(root), "--sequence", SEQUENCE, *args]
     environment = {**os.environ, "WILDCROSS_CACHE": str(cache), **(env or {})}
 
@@ -31,7 +29,6 @@ def _annotate(
         # Ctrl-C must reach it however this suite was started: a shell's background job inherits SIGINT
         # ignored, and Python then keeps ignoring it.
         signal.signal(signal.SIGINT, signal.SIG_DFL)
-        os.nice(nice)
 
     return subprocess.Popen(command, env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             preexec_fn=child)  # fmt: skip
@@ -57,9 +54,7 @@ def test_an_interrupted_run_resumed_elsewhere_writes_what_a_straight_run_writes(
     assert run.wait(timeout=600) == 0, run.stderr.read().decode() if run.stderr else ""
 
     resumed = _copy_without_annotations(sample_root, tmp_path / "resumed")
-    # At a low priority (its workers too), so that on a busy machine this test, watching, still sees
-    # the first files in time to stop it mid-run.
-    first = _annotate(resumed, tmp_path / "cache-resumed", "--workers", "2", nice=10)
+    first = _annotate(resumed, tmp_path / "cache-resumed", "--workers", "2")
     depth = resumed / SEQUENCE / "depth"
     deadline = time.monotonic() + 600
     while first.poll() is None and not any(depth.glob("*.png")) and time.monotonic() < deadline:
