@@ -146,7 +146,9 @@ def test_playing_and_stepping_never_show_mixed_frames(browser, site):
     mixed = page.evaluate("window.__mixed.slice(0, 5)")
     seen = page.evaluate("window.__seen.size")
     samples = page.evaluate("window.__samples")
-    assert samples > 50 and seen >= 8, f"it played and stepped through frames ({seen} seen in {samples} samples)"
+    # At least the frames it played (0–3) and the two it was stepped to: how many of the frames stepped
+    # past show on the way depends on how fast the panels load.
+    assert samples > 50 and seen >= 6, f"it played and stepped through frames ({seen} seen in {samples} samples)"
     assert not mixed, f"a panel showed another frame than the label: {mixed}"
     images = page.evaluate(f"{VISIBLE_IMAGES}.map(i => [i.id, i.dataset.frame, i.dataset.state])")
     assert {frame for _, frame, _ in images} == {str(playing_to + 5)}, images
