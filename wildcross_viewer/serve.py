@@ -6,6 +6,10 @@ The command line's ``serve`` and the tests build it the same way, here.
 
 from __future__ import annotations
 
+import asyncio
+from collections.abc import MutableMapping
+from typing import Any
+
 from fastapi import FastAPI
 
 from .annotate import OnDemand
@@ -57,3 +61,20 @@ def stop(app: FastAPI) -> None:
     scene = app.state.ctx.scene
     if scene is not None:
         scene.stop()
+
+
+def warm_routes(app: FastAPI) -> None:
+    """Build the routing tables FastAPI builds on the first request (each route's parameters analysed, its
+    schemas made: 0.3–0.8 s): here, before the address is given out, not in the first visitor's page load.
+    One request for a path nothing answers walks every route."""
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "GET", "scheme": "http",
+             "path": "/.warm", "raw_path": b"/.warm", "query_string": b"", "root_path": "", "headers": [],
+             "client": ("127.0.0.1", 0), "server": ("127.0.0.1", 0)}  # fmt: skip
+
+    async def receive() -> MutableMapping[str, Any]:
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(message: MutableMapping[str, Any]) -> None:
+        pass
+
+    asyncio.run(app.router(scope, receive, send))

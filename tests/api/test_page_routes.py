@@ -182,3 +182,25 @@ def test_forgetting_works_where_reads_need_a_token(sample_root, tmp_path):
         assert app.state.ctx.scene.hub.token(code) is None
     finally:
         stop(app)
+
+
+def test_the_first_visitor_waits_for_no_route_building(app, monkeypatch):
+    """FastAPI analyses each route's parameters and makes its schemas on the first request; ``serve`` does
+    that before it gives out the address (``warm_routes``), so the first page load is as quick as the next."""
+    from pydantic import TypeAdapter
+
+    from wildcross_viewer.serve import warm_routes
+
+    warm_routes(app)
+    built: list[object] = []
+    original = TypeAdapter.__init__
+
+    def counting(self, *args, **kwargs):
+        built.append(args[0] if args else kwargs.get("type"))
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(TypeAdapter, "__init__", counting)
+    with local_client(app) as client:
+        for path in ("/", "/api/sequences", "/api/vocabulary", "/api/sequences/V-01/frames?limit=5"):
+            assert client.get(path).status_code == 200, path
+    assert built == [], f"{len(built)} schemas made while answering the first requests"

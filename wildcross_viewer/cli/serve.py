@@ -100,12 +100,13 @@ def _serve(settings: Settings, sock: socket.socket, *, with_3d: bool, log_level:
 
     from ..config import MAX_BROWSER_MESSAGE, is_loopback
     from ..index import describe_index
-    from ..serve import build_app, stop
+    from ..serve import build_app, stop, warm_routes
     from ._common import open_root, open_store
 
     dataset = open_root(str(settings.dataset_root), follow_symlinks=settings.follow_symlinks, settings=settings)
     store = open_store(settings)
     app = build_app(settings, with_3d=with_3d, dataset=dataset, store=store)
+    warm_routes(app)
     host, bound = settings.host, sock.getsockname()[1]
     print(f"dataset:  {settings.dataset_root} ({len(dataset)} sequences)")
     print(f"database: {store.engine.url.render_as_string(hide_password=True)}")
