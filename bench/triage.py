@@ -34,7 +34,7 @@ import statistics
 import sys
 import tempfile
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import cv2
@@ -291,7 +291,10 @@ def field_main(args: argparse.Namespace) -> None:
     seeds = [int(x) for x in args.seeds.split(",")]
     base = Settings().cache / "bench" / "triage-field"
     base.mkdir(parents=True, exist_ok=True)
-    print(f"field preset, seeds {seeds}; threshold {st.threshold}; settings: the defaults (fitted on no field seed)")
+    print(
+        f"field preset, seeds {seeds}; threshold {st.threshold}; settings: the defaults (the trajectory's and edge "
+        "alignment's bars relative to the sequence were tuned on seed 1: report the others)"
+    )
     head = f"{'seed':>4s} {'fault':22s} {'size':>9s} {'n':>3s} {'AUROC':>6s} {'P@k':>5s} {'reason':>6s}  best signals"
     rows_out: list[str] = []
     for seed in seeds:
@@ -308,6 +311,9 @@ def field_main(args: argparse.Namespace) -> None:
             + ", ".join(f"{k}th {_quantile(scores, k / 100):.2f}" for k in (90, 95, 99))
             + f", max {scores[-1]:.2f}"
         )
+        by_reason = Counter(f.reasons[0] if f.reasons else "-" for f in alarms)
+        reasons = ", ".join(f"{r} {n}" for r, n in by_reason.most_common()) or "none"
+        print(f"  false alarms by their first reason: {reasons}")
         for f in sorted(alarms, key=lambda f: -f.score)[:12]:
             print(f"  {f.sequence} frame {f.frame:3d}  {f.score:.2f}  {','.join(f.reasons)}: {f.summary}")
         pos: dict[tuple[str, float], list] = defaultdict(list)

@@ -83,6 +83,29 @@ def test_the_ghpr_bar_rises_where_it_does_not_reproduce_the_shipped_depth():
     assert _scored(_sequence(**everywhere))[4].signals["ghpr_disagreement"] > 0.9
 
 
+def test_a_walker_s_usual_heading_wander_is_no_pose_jump_but_one_turn_beyond_it_is():
+    # A handheld camera's heading wanders 5–10° off a smooth path between frames seconds apart: the
+    # sequence's own wander sets the bar (2.5 × its median), not only the fixed 2° + 1° per degree of step.
+    wander = {f"f{i}": {"path_deg": 5.0 + (i % 3) * 2.0, "step_deg": 5.0} for i in range(9)}
+    s = _scored(_sequence(**wander))
+    assert max(f.signals["trajectory"] for f in s.values()) < 0.1, "the usual wander fired"
+    wander["f4"] = {"path_deg": 40.0, "step_deg": 5.0}
+    jumped = _scored(_sequence(**wander))[4]
+    assert jumped.signals["trajectory"] > 0.55 and jumped.reasons == ["pose_jump"]
+    # Where the path is smooth the fixed bar holds: the same 9° is suspect there.
+    assert _scored(_sequence(f4={"path_deg": 9.0}))[4].signals["trajectory"] > 0.5
+
+
+def test_edge_alignment_counts_against_the_neighbours_only():
+    # Swaying crowns and the rolling shutter leave every frame's outlines a little off the image's edges:
+    # only what a frame has beyond its neighbours is suspect.
+    swaying = {f"f{i}": {"edge_gain": 0.25} for i in range(9)}
+    assert max(f.signals["edge_alignment"] for f in _scored(_sequence(**swaying)).values()) < 0.05
+    swaying["f4"] = {"edge_gain": 0.9, "edge_offset_px": 3.0}
+    moved = _scored(_sequence(**swaying))[4]
+    assert moved.signals["edge_alignment"] > 0.45 and moved.reasons == ["misaligned"]
+
+
 def test_bad_files_score_one_with_their_reason():
     frames = _sequence()
     frames[2] = FrameMeasures(sequence="V-01", frame=2, stamp="2.0", status="no_depth", problems=["no depth"])

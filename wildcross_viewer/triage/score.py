@@ -6,7 +6,8 @@ half⁴)``: 0 at nothing, 0.06 at half its *half-suspect* value, ½ there, 0.94 
 the everyday noise of several signals does not add up to a suspect. Fixed scales in physical or
 relative units (metres, degrees, shares of pixels, log ratios) make scores comparable across sequences and
 runs; where a measurement depends on the view (sharpness, brightness, how much depth a frame has, how well
-neighbours overlap) it is taken relative to the median of the neighbouring scored frames. The score is a
+neighbours overlap, how far outlines sit off the image's edges) it is taken relative to the median of the
+neighbouring scored frames, and the trajectory's bar stands above the sequence's own heading wander. The score is a
 weighted noisy-OR, ``1 − Π(1 − wᵢ·sᵢ)``: one signal that is sure is enough, and several that half agree
 add up. :data:`SIGNALS` says what each measures and which fault it catches (docs/TRIAGE.md's table).
 """
@@ -59,7 +60,7 @@ SIGNALS: dict[str, SignalInfo] = {
             "edge_alignment",
             "depth edges vs image edges",
             "how much more image edge the depth's outlines meet when shifted by up to 3 px (at ≤ 640 px wide) "
-            "than where they are (Levinson & Thrun's edge objective)",
+            "than where they are (Levinson & Thrun's edge objective), beyond the neighbouring frames'",
             "misalignment: extrinsic rotation or translation, camera–lidar time offset",
         ),
         SignalInfo(
@@ -73,7 +74,7 @@ SIGNALS: dict[str, SignalInfo] = {
             "trajectory",
             "trajectory smoothness",
             "the camera pose against a quadratic through its four nearest neighbours in time, relative to how "
-            "far apart they are",
+            "far apart they are and to how much the sequence's heading wanders off such a path",
             "pose jumps",
         ),
         SignalInfo(
@@ -137,6 +138,9 @@ class TriageSettings(BaseModel):
     path_per_step: float = 0.25
     path_deg: float = 2.0
     path_deg_per_step: float = 1.0
+    path_deg_baseline: float = Field(
+        2.5, description="the turn off the path is half suspect at ≥ this × the sequence's median turn off it"
+    )
     blur: float = 0.3
     exposure: float = 0.15
     clipped: float = 0.05
@@ -196,6 +200,7 @@ class _Around:
     n: int  # the frame's position in the sequence's scored frames
     reproduced: bool  # the on-demand pipeline reproduces the sequence's shipped depth
     half_tolerant: float  # where it does not: the half-suspect of the tolerant disagreement
+    path_deg_floor: float  # the trajectory's turn is half suspect at no less than this
 
     def less(self, value: float | None, name: str) -> float | None:
         """``value`` minus the neighbours' median of ``name`` (None when either is missing)."""
@@ -264,7 +269,8 @@ def _edges(m: FrameMeasures, a: _Around) -> list[_Part] | None:
         return [] if m.density is not None and m.sharpness is not None else None
     support = min(1.0, (m.edge_count or 0) / a.st.edge_support)
     words = f"depth edges meet {m.edge_gain:.0%} more image edge {m.edge_offset_px:.1f} px away"
-    return [_Part(support * hill(m.edge_gain, a.st.edge_gain), "misaligned", words)]
+    excess = m.edge_gain - max(0.0, a.base["edge_gain"][a.n] or 0.0)
+    return [_Part(support * hill(excess, a.st.edge_gain), "misaligned", words)]
 
 
 def _camera_lidar(m: FrameMeasures, a: _Around) -> list[_Part] | None:
@@ -285,7 +291,7 @@ def _trajectory(m: FrameMeasures, a: _Around) -> list[_Part] | None:
     if m.path_m is None or m.path_deg is None:
         return None
     half_m = a.st.path_m + a.st.path_per_step * (m.step_m or 0.0)
-    half_deg = a.st.path_deg + a.st.path_deg_per_step * (m.step_deg or 0.0)
+    half_deg = max(a.path_deg_floor, a.st.path_deg + a.st.path_deg_per_step * (m.step_deg or 0.0))
     return [
         _Part(hill(m.path_m, half_m), "pose_jump", f"pose {m.path_m:.2f} m off the path through its neighbours"),
         _Part(hill(m.path_deg, half_deg), "pose_jump", f"pose turned {m.path_deg:.1f}° from its neighbours' path"),
@@ -347,7 +353,7 @@ PARTS = {
     "exposure": _exposure,
     "depth_coverage": _coverage,
 }
-RELATIVE = ("sharpness", "brightness", "clipped_high", "clipped_low", "nb_disagreement")
+RELATIVE = ("sharpness", "brightness", "clipped_high", "clipped_low", "nb_disagreement", "edge_gain")
 
 
 def score_sequence(frames: list[FrameMeasures], settings: TriageSettings | None = None) -> list[FrameScore]:
@@ -362,9 +368,13 @@ def score_sequence(frames: list[FrameMeasures], settings: TriageSettings | None 
     tolerant = [m.ref_disagreement for m in posed if m.ref_disagreement is not None]
     reproduced = bool(exact) and float(np.median(exact)) <= st.ref_reproduced
     half_tolerant = max(st.ref_disagreement, st.ref_baseline * float(np.median(tolerant)) if tolerant else 0.0)
+    # How much a walker's heading wanders off a smooth path between frames is the rig's and the walker's (a
+    # handheld camera sways; frames seconds apart see it): the bar stands above the sequence's own.
+    turns = [m.path_deg for m in posed if m.path_deg is not None]
+    path_deg_floor = st.path_deg_baseline * float(np.median(turns)) if turns else 0.0
     out = []
     for n, m in enumerate(posed):
-        around = _Around(st, base, n, reproduced, half_tolerant)
+        around = _Around(st, base, n, reproduced, half_tolerant, path_deg_floor)
         out.append(_combine(m, {name: fn(m, around) for name, fn in PARTS.items()}, st))
     out += [_combine(m, dict.fromkeys(SIGNALS), st) for m in frames if m.frame is None]
     return out
