@@ -5,7 +5,8 @@
 Starts ``wildcross-viewer serve`` on the bundled sample (with its 3D view unless --no-3d) and drives Debian's
 Chromium (software WebGL) at 1440×900. Prints:
   - first paint of ``/``: the browser's first contentful paint, and the first frame's panels on screen
-    (target ≤ 1 s);
+    (target ≤ 1 s), in a fresh context (empty cache) of a browser already running, and in the first page of
+    the just-started browser;
   - scrub: from each move of the dragged slider to the first paint where the preview under it shows that
     frame's label and both thumbnails (target p95 ≤ 50 ms), and how many full panels loaded meanwhile;
   - step: from the arrow key to the first paint where every visible panel shows the new frame (they are
@@ -150,8 +151,10 @@ def first_load(browser, url: str, ready: str) -> tuple[int, int, dict[str, int]]
 
 
 def first_paint(browser, url: str) -> tuple[float, float]:
-    """The first contentful paint of ``url`` and the first frame's panels on screen, ms from navigation."""
-    page = browser.new_page(viewport={"width": 1440, "height": 900})
+    """The first contentful paint of ``url`` and the first frame's panels on screen, ms from navigation, in
+    a fresh browser context (nothing cached, a new connection) of a browser already running."""
+    context = browser.new_context(viewport={"width": 1440, "height": 900})
+    page = context.new_page()
     page.goto(url)
     wait_until(page, "performance.getEntriesByName('wcv-first-frame').length > 0", timeout=180)
     # The paint entry is delivered once the frame is presented, which can be after the mark above.
@@ -159,7 +162,7 @@ def first_paint(browser, url: str) -> tuple[float, float]:
     wait_until(page, f"Boolean({contentful})", timeout=60)
     fcp = page.evaluate(f"{contentful}.startTime")
     frame = page.evaluate("performance.getEntriesByName('wcv-first-frame')[0].startTime")
-    page.close()
+    context.close()
     return fcp, frame
 
 
@@ -196,9 +199,12 @@ def main() -> None:
             if args.no_3d
             else "document.querySelector('#scene-status').textContent.startsWith('connected')"
         )
+        # The first page of a just-started browser also waits for its GPU process and first compositor
+        # frame; a person's browser is running already: the target is the second.
+        cold, _ = first_paint(browser, server.url + "/")
         fcp, frame = first_paint(browser, server.url + "/")
         print(f"first paint of /     {fcp:6.0f} ms (first contentful paint); first frame's panels {frame:6.0f} ms"
-              "  (target ≤ 1000 ms)")  # fmt: skip
+              f"  (target ≤ 1000 ms); in a just-started browser {cold:6.0f} ms")  # fmt: skip
         total, count, kinds = first_load(browser, server.url + "/", connected)
         print(f"first load of /      {total / 1024:8.1f} KiB in {count} responses "
               f"({', '.join(f'{k} {v / 1024:.1f} KiB' for k, v in kinds.items())})")  # fmt: skip

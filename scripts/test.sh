@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Install from the lock with the test dependencies, then lint, type-check and run the suite.
 #   scripts/test.sh [pytest args]           everything (what CI runs)
-#   scripts/test.sh --fast [pytest args]    the daily loop: no browser, PostgreSQL, Ray or slow tests
+#   scripts/test.sh --fast [pytest args]    the daily loop: no browser, PostgreSQL, Ray or slow tests, on every core
 #   scripts/test.sh --latest [pytest args]  the same checks against the newest releases pyproject allows,
 #                                           in .venv-latest (the lock is not touched)
 set -euo pipefail
@@ -34,5 +34,6 @@ if command -v npm >/dev/null 2>&1; then
 else
   echo "note: no npm here, so the pages' type check (tsc) is skipped" >&2
 fi
-if [ "$fast" = 1 ]; then set -- -m "not browser and not postgres and not ray and not slow" "$@"; fi
+# The daily loop on every core (pytest-xdist); CI runs the whole suite in one process.
+if [ "$fast" = 1 ]; then set -- -m "not browser and not postgres and not ray and not slow" -n auto "$@"; fi
 exec "$venv/bin/python" -m pytest "$@"
