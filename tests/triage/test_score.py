@@ -94,6 +94,8 @@ def test_a_walker_s_usual_heading_wander_is_no_pose_jump_but_one_turn_beyond_it_
     assert jumped.signals["trajectory"] > 0.55 and jumped.reasons == ["pose_jump"]
     # Where the path is smooth the fixed bar holds: the same 9° is suspect there.
     assert _scored(_sequence(f4={"path_deg": 9.0}))[4].signals["trajectory"] > 0.5
+    # A handful of frames set no bar of their own (a jump among them would hide itself).
+    assert _scored(_sequence(n=2, f1={"path_deg": 12.0}))[1].signals["trajectory"] > 0.5
 
 
 def test_edge_alignment_counts_against_the_neighbours_only():

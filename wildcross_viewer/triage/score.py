@@ -7,8 +7,8 @@ the everyday noise of several signals does not add up to a suspect. Fixed scales
 relative units (metres, degrees, shares of pixels, log ratios) make scores comparable across sequences and
 runs; where a measurement depends on the view (sharpness, brightness, how much depth a frame has, how well
 neighbours overlap, how far outlines sit off the image's edges) it is taken relative to the median of the
-neighbouring scored frames, and the trajectory's bar stands above the sequence's own heading wander. The score is a
-weighted noisy-OR, ``1 − Π(1 − wᵢ·sᵢ)``: one signal that is sure is enough, and several that half agree
+neighbouring scored frames, and the trajectory's bar stands above the sequence's own heading wander. The
+score is a weighted noisy-OR, ``1 − Π(1 − wᵢ·sᵢ)``: one signal that is sure is enough, and several that half agree
 add up. :data:`SIGNALS` says what each measures and which fault it catches (docs/TRIAGE.md's table).
 """
 
@@ -268,8 +268,11 @@ def _edges(m: FrameMeasures, a: _Around) -> list[_Part] | None:
     if m.edge_gain is None:  # measured when there was depth and an image: no outlines to align
         return [] if m.density is not None and m.sharpness is not None else None
     support = min(1.0, (m.edge_count or 0) / a.st.edge_support)
-    words = f"depth edges meet {m.edge_gain:.0%} more image edge {m.edge_offset_px:.1f} px away"
     excess = m.edge_gain - max(0.0, a.base["edge_gain"][a.n] or 0.0)
+    words = (
+        f"depth edges meet {m.edge_gain:.0%} more image edge {m.edge_offset_px:.1f} px away "
+        f"({excess:+.0%} on its neighbours)"
+    )
     return [_Part(support * hill(excess, a.st.edge_gain), "misaligned", words)]
 
 
@@ -353,6 +356,7 @@ PARTS = {
     "exposure": _exposure,
     "depth_coverage": _coverage,
 }
+MIN_FOR_BASELINE = 5  # frames of a sequence below which its own median sets no bar
 RELATIVE = ("sharpness", "brightness", "clipped_high", "clipped_low", "nb_disagreement", "edge_gain")
 
 
@@ -370,8 +374,9 @@ def score_sequence(frames: list[FrameMeasures], settings: TriageSettings | None 
     half_tolerant = max(st.ref_disagreement, st.ref_baseline * float(np.median(tolerant)) if tolerant else 0.0)
     # How much a walker's heading wanders off a smooth path between frames is the rig's and the walker's (a
     # handheld camera sways; frames seconds apart see it): the bar stands above the sequence's own.
+    # A handful of frames say nothing about the sequence's wander (and one jump among them would set it).
     turns = [m.path_deg for m in posed if m.path_deg is not None]
-    path_deg_floor = st.path_deg_baseline * float(np.median(turns)) if turns else 0.0
+    path_deg_floor = st.path_deg_baseline * float(np.median(turns)) if len(turns) >= MIN_FOR_BASELINE else 0.0
     out = []
     for n, m in enumerate(posed):
         around = _Around(st, base, n, reproduced, half_tolerant, path_deg_floor)
