@@ -65,8 +65,8 @@ def stop(app: FastAPI) -> None:
 
 def warm_routes(app: FastAPI) -> None:
     """Build the routing tables FastAPI builds on the first request (each route's parameters analysed, its
-    schemas made: 0.3–0.8 s): here, before the address is given out, not in the first visitor's page load.
-    One request for a path nothing answers walks every route."""
+    schemas made: 0.4–0.8 s on a quiet machine): here, before the address is given out, not in the first
+    visitor's page load. One request for a path nothing answers walks every route (a 404, no handler runs)."""
     scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "GET", "scheme": "http",
              "path": "/.warm", "raw_path": b"/.warm", "query_string": b"", "root_path": "", "headers": [],
              "client": ("127.0.0.1", 0), "server": ("127.0.0.1", 0)}  # fmt: skip

@@ -184,14 +184,13 @@ def test_forgetting_works_where_reads_need_a_token(sample_root, tmp_path):
         stop(app)
 
 
-def test_the_first_visitor_waits_for_no_route_building(app, monkeypatch):
+def test_the_first_visitor_waits_for_no_route_building(sample_root, tmp_path, monkeypatch):
     """FastAPI analyses each route's parameters and makes its schemas on the first request; ``serve`` does
     that before it gives out the address (``warm_routes``), so the first page load is as quick as the next."""
     from pydantic import TypeAdapter
 
     from wildcross_viewer.serve import warm_routes
 
-    warm_routes(app)
     built: list[object] = []
     original = TypeAdapter.__init__
 
@@ -199,8 +198,17 @@ def test_the_first_visitor_waits_for_no_route_building(app, monkeypatch):
         built.append(args[0] if args else kwargs.get("type"))
         original(self, *args, **kwargs)
 
-    monkeypatch.setattr(TypeAdapter, "__init__", counting)
-    with local_client(app) as client:
-        for path in ("/", "/api/sequences", "/api/vocabulary", "/api/sequences/V-01/frames?limit=5"):
-            assert client.get(path).status_code == 200, path
-    assert built == [], f"{len(built)} schemas made while answering the first requests"
+    def first_requests(warm: bool) -> int:
+        app = build_app(Settings(root=sample_root, db=f"sqlite:///{tmp_path / f'qa-{warm}.sqlite3'}"), with_3d=False)
+        if warm:
+            warm_routes(app)
+        built.clear()
+        monkeypatch.setattr(TypeAdapter, "__init__", counting)
+        with local_client(app) as client:
+            for path in ("/", "/api/sequences", "/api/vocabulary", "/api/sequences/V-01/frames?limit=5"):
+                assert client.get(path).status_code == 200, path
+        monkeypatch.setattr(TypeAdapter, "__init__", original)
+        return len(built)
+
+    assert first_requests(warm=False) > 0, "FastAPI builds nothing on the first request: the warm-up is moot"
+    assert first_requests(warm=True) == 0, "schemas made while answering the first requests"

@@ -106,29 +106,29 @@ def _serve(settings: Settings, sock: socket.socket, *, with_3d: bool, log_level:
     dataset = open_root(str(settings.dataset_root), follow_symlinks=settings.follow_symlinks, settings=settings)
     store = open_store(settings)
     app = build_app(settings, with_3d=with_3d, dataset=dataset, store=store)
-    warm_routes(app)
-    host, bound = settings.host, sock.getsockname()[1]
-    print(f"dataset:  {settings.dataset_root} ({len(dataset)} sequences)")
-    print(f"database: {store.engine.url.render_as_string(hide_password=True)}")
-    if not store.annotators() and is_loopback(host):
-        _, token = store.add_annotator("admin", "admin")
-        print(f"no annotators yet: made 'admin' (role admin). Its token, shown only now: {token}")
-        print("  paste it into the page's token box; more: wildcross-viewer annotators add NAME --role annotator")
-    if settings.reads_need_token:
-        print("not a loopback address: reads need a token too (pass --public-read to open them)")
-    shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
-    print(f"runs:     {settings.runs} (the failure browser at /eval)")
-    print("\n".join(describe_index(dataset)))  # from the index, or what to run to have one
-    print(f"open http://{shown}:{bound}/", flush=True)
-    # Expensive work and the request threads hold the interpreter lock between their calls out of Python,
-    # and the event loop waits for it after each of its own (every socket read and write): handing it over
-    # every 0.2 ms instead of every five keeps health, listings and flag writes quick meanwhile (under 50
-    # annotators, a sixth more requests/s and the images' p95 two fifths lower than with every millisecond).
-    sys.setswitchinterval(0.0002)
-    # The only websocket is the 3D view's: a browser's message larger than it ever sends is refused
-    # from its header, before uvicorn assembles it.
-    config = uvicorn.Config(app, log_level=log_level, ws_max_size=MAX_BROWSER_MESSAGE)
-    try:
+    try:  # the 3D view's server runs from here on: whatever happens, it is stopped
+        warm_routes(app)
+        host, bound = settings.host, sock.getsockname()[1]
+        print(f"dataset:  {settings.dataset_root} ({len(dataset)} sequences)")
+        print(f"database: {store.engine.url.render_as_string(hide_password=True)}")
+        if not store.annotators() and is_loopback(host):
+            _, token = store.add_annotator("admin", "admin")
+            print(f"no annotators yet: made 'admin' (role admin). Its token, shown only now: {token}")
+            print("  paste it into the page's token box; more: wildcross-viewer annotators add NAME --role annotator")
+        if settings.reads_need_token:
+            print("not a loopback address: reads need a token too (pass --public-read to open them)")
+        shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
+        print(f"runs:     {settings.runs} (the failure browser at /eval)")
+        print("\n".join(describe_index(dataset)))  # from the index, or what to run to have one
+        print(f"open http://{shown}:{bound}/", flush=True)
+        # Expensive work and the request threads hold the interpreter lock between their calls out of Python,
+        # and the event loop waits for it after each of its own (every socket read and write): handing it over
+        # every 0.2 ms instead of every five keeps health, listings and flag writes quick meanwhile (under 50
+        # annotators, a sixth more requests/s and the images' p95 two fifths lower than with every millisecond).
+        sys.setswitchinterval(0.0002)
+        # The only websocket is the 3D view's: a browser's message larger than it ever sends is refused
+        # from its header, before uvicorn assembles it.
+        config = uvicorn.Config(app, log_level=log_level, ws_max_size=MAX_BROWSER_MESSAGE)
         uvicorn.Server(config).run(sockets=[sock])
     finally:
         stop(app)
