@@ -1,6 +1,7 @@
 """A team on one server: 50 annotators, each working a leased job, for a minute.
 
     .venv/bin/python bench/team_load.py [--db sqlite|URL] [--annotators 50] [--seconds 60] [--workload day|flat|both]
+        [--lockstep] [--seed 0]
 
 Starts ``wildcross-viewer serve`` on the bundled sample (a real uvicorn process, no 3D view) with the QA store
 on a fresh SQLite file (``--db sqlite``, the default) or on PostgreSQL (``--db postgresql+psycopg://…``:
@@ -13,8 +14,12 @@ and assigns it. Each annotator then works their job as the page does:
 - every 10 s a flag on the frame instead (``POST /api/flags``);
 - at the start, the job's frames and the sequence's frame list.
 
-Workload ``day``: each annotator steps one frame a second (a person looking). Workload ``flat``: the same
-with no pause between requests (how much the server takes). A monitor asks ``/api/health`` twice a second.
+Workload ``day``: each annotator steps one frame a second (a person looking), the 50 opening their pages at
+moments spread over the first second (seeded, ``--seed``), as people do: no two press a key in the same
+millisecond for a minute. ``--lockstep`` starts them all at once, so that every second the 50 step within a
+few milliseconds of each other (a burst of 250 requests, then nothing): the worst case, not a team's day.
+Workload ``flat``: the same with no pause between requests (how much the server takes). A monitor asks
+``/api/health`` twice a second.
 Prints per request kind the count, p50 and p95 (ms), errors, requests/s, health p95, and checks that every
 acknowledged flag and mark is in the store afterwards (0 lost).
 """
@@ -26,6 +31,7 @@ import asyncio
 import contextlib
 import json
 import os
+import random
 import statistics
 import sys
 import tempfile
@@ -151,9 +157,11 @@ class Tally:
         return r
 
 
-async def annotator(url: str, token: str, job: dict, frames: list[dict], tally: Tally, until: float, pause: float):
+async def annotator(url: str, token: str, job: dict, frames: list[dict], tally: Tally, until: float, pause: float,
+                    opens_at: float) -> None:  # fmt: skip
     c = Client(url, {"Authorization": f"Bearer {token}"})
     try:
+        await asyncio.sleep(opens_at)  # when this person opens the page, after the first of them
         await work(c, job, frames, tally, until, pause, token)
     finally:
         await c.close()
@@ -223,14 +231,14 @@ def waiting_seconds(pid: int) -> float:
 
 
 def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict], frames: dict[int, list[dict]],
-                 seconds: float, pause: float, store: QAStore) -> None:  # fmt: skip
+                 seconds: float, pause: float, store: QAStore, opens: list[float]) -> None:  # fmt: skip
     tally = Tally()
     until = time.monotonic() + seconds
 
     async def main() -> None:
         await asyncio.gather(monitor(server.url, tally, until),
-                             *(annotator(server.url, t, j, frames[j["id"]], tally, until, pause)
-                               for t, j in zip(tokens, jobs, strict=True)))  # fmt: skip
+                             *(annotator(server.url, t, j, frames[j["id"]], tally, until, pause, at)
+                               for t, j, at in zip(tokens, jobs, opens, strict=True)))  # fmt: skip
 
     pid = server.proc.pid
     started, client_cpu, server_cpu, server_wait = (
@@ -244,7 +252,8 @@ def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict],
     client_cpu, server_cpu = cpu_seconds() - client_cpu, cpu_seconds(pid) - server_cpu
     server_wait = waiting_seconds(pid) - server_wait
     total = sum(len(v) for v in tally.times.values())
-    print(f"\n== workload {name}: {len(tokens)} annotators, {seconds:g} s, "
+    arrivals = "all at once" if max(opens) == 0 else f"opening their pages over {max(opens):.2f} s"
+    print(f"\n== workload {name}: {len(tokens)} annotators {arrivals}, {seconds:g} s, "
           f"{'one frame a second' if pause else 'no pauses'}; load average {os.getloadavg()[0]:.2f}")  # fmt: skip
     print(f"{'kind':<12} {'count':>7} {'p50 ms':>8} {'p95 ms':>8} {'errors':>7}  by status")
     for kind in sorted(tally.times):
@@ -275,6 +284,12 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--workload", choices=("day", "flat", "both"), default="both")
     ap.add_argument("--frames-per-job", type=int, default=40)
+    ap.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="the day's annotators open their pages at the same instant and step together (a burst a second)",
+    )
+    ap.add_argument("--seed", type=int, default=0, help="the day's moments of opening the page, spread over a second")
     args = ap.parse_args()
 
     schema = None
@@ -303,11 +318,16 @@ def main() -> None:
                                        assignees=[name], lease_s=3600)  # fmt: skip
                 jobs.append(job.model_dump())
                 frames[job.id] = [{"sequence": s, "frame": i} for s, i, _ in picked]
+            rng = random.Random(args.seed)
+            day_opens = [0.0 if args.lockstep else rng.random() for _ in names]
+            day_opens = [t - min(day_opens) for t in day_opens]
             with Server(root, url, extra=["--no-3d"]) as server:
                 if args.workload in ("day", "both"):
-                    run_workload("(a) a team's day", server, tokens, jobs, frames, args.seconds, 1.0, store)
+                    run_workload("(a) a team's day", server, tokens, jobs, frames, args.seconds, 1.0, store, day_opens)
                 if args.workload in ("flat", "both"):
-                    run_workload("(b) no pauses", server, tokens, jobs, frames, args.seconds, 0.0, store)
+                    run_workload(
+                        "(b) no pauses", server, tokens, jobs, frames, args.seconds, 0.0, store, [0.0] * len(names)
+                    )
             store.close()
         finally:
             if schema is not None:

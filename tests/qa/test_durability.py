@@ -75,3 +75,54 @@ def test_acknowledged_flags_survive_a_sigkill(sample_root, tmp_path):
         assert len([e for e in created if e["action"] == "create"]) == min(len(stored), 1000), (
             "flag and audit row commit together"
         )
+
+
+def _cut_connections(url: str, app: str) -> int:
+    """End every server-side connection the store made (what a PostgreSQL restart does to them)."""
+    import sqlalchemy as sa
+
+    engine = sa.create_engine(url.split("?")[0])
+    with engine.begin() as conn:
+        ended = conn.execute(
+            sa.text("SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity WHERE application_name = :app"),
+            {"app": app},
+        ).scalar_one()
+    engine.dispose()
+    return int(ended)
+
+
+@pytest.mark.parametrize("idle", [True, False], ids=["after-a-pause", "mid-burst"])
+def test_a_store_on_postgresql_outlives_its_connections_being_cut(postgres_url, monkeypatch, idle):
+    """After the database restarts, a store that was resting answers at once (its connections are
+    checked before use after a pause); one in steady use fails at most one call, clearly, and then
+    answers on new connections. Nothing stored is lost."""
+    from wildcross_viewer.qa import FlagInput, Unavailable, core
+
+    app = f"wcv-cut-{uuid.uuid4().hex[:8]}"
+    store = QAStore(f"{postgres_url}&application_name={app}")
+    try:
+        _, token = store.add_annotator("ann", "annotator")
+        who = store.authenticate(token)
+        assert who is not None
+        stamp = "1000.000000000"
+        store.create_flag(who, FlagInput(str(uuid.uuid4()), "V-01", 3, 3, stamp, stamp, 1000.0, 1000.0, "other"))
+        held = [store.engine.connect() for _ in range(3)]  # a server's pool holds several: all are cut
+        for conn in held:
+            conn.close()
+        assert _cut_connections(postgres_url, app) >= 3
+        # A pause longer than the window, or none at all (the connections were used just now).
+        monkeypatch.setattr(core, "IDLE_BEFORE_PING_S", -1.0 if idle else 3600.0)
+        failed = 0
+        for _ in range(2):
+            try:
+                assert store.authenticate(token) == who
+                assert store.list_flags(frame=3)[1] == 1
+                break
+            except Unavailable as e:
+                assert "cannot be read" in str(e)
+                failed += 1
+        else:
+            pytest.fail("the store did not answer on new connections after one failed call")
+        assert failed <= (0 if idle else 1)
+    finally:
+        store.close()

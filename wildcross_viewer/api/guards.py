@@ -33,6 +33,9 @@ PAGE_POLICY = (
 )
 
 
+JUDGED_HOSTS = 64  # Host header values whose answer is remembered
+
+
 def _header(scope: Scope, name: bytes) -> str | None:
     for key, value in scope.get("headers", ()):
         if key == name:
@@ -77,6 +80,9 @@ class HostGuard:
     def __init__(self, app: ASGIApp, allowed_names: set[str]):
         self.app = app
         self.allowed = frozenset({"localhost", *(n.lower() for n in allowed_names)})
+        # The answer per Host header seen: a team sends the same one or two, and parsing an address on
+        # every request was 2 % of a busy server's time. Bounded: other values are judged afresh.
+        self._judged: dict[bytes, bool] = {}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] in ("http", "websocket"):
@@ -87,13 +93,20 @@ class HostGuard:
             if b"%00" in scope.get("query_string", b""):  # no database text holds NUL; no page sends one
                 await _refuse(scope, send, 400, "the query string holds a NUL character (%00)")
                 return
-            host = hosts[0].decode("latin-1") if hosts else None
-            if host is None or not host_allowed(host_name(host), self.allowed):
+            if not hosts or not self._allowed(hosts[0]):
                 await _refuse(
                     scope, send, 400, "unknown Host: this server answers to its own names only (see --allowed-host)"
                 )
                 return
         await self.app(scope, receive, send)
+
+    def _allowed(self, host: bytes) -> bool:
+        judged = self._judged.get(host)
+        if judged is None:
+            judged = host_allowed(host_name(host.decode("latin-1")), self.allowed)
+            if len(self._judged) < JUDGED_HOSTS:
+                self._judged[host] = judged
+        return judged
 
 
 class BodyTooLarge(HTTPException):

@@ -13,6 +13,7 @@ import os
 import shutil
 import stat
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ from alembic import command
 from alembic.config import Config
 from sqlalchemy import create_engine, event, select, text
 from sqlalchemy.engine import Connection, Engine
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import DisconnectionError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from .models import ROLES, Base, Reason
@@ -114,10 +115,15 @@ class StoreCore:
         else:
             # Room for every thread of a server that may hold a connection at once (its 40 request threads, its
             # pools, the event loop's token lookups): none waits for one behind the others.
-            self.engine = create_engine(url, pool_pre_ping=True, pool_size=20, max_overflow=30)
+            self.engine = create_engine(url, pool_size=20, max_overflow=30)
+            _ping_when_idle(self.engine)
         self._write_lock = threading.Lock()
         self._reason_codes: set[str] = set()
         self._compiled: dict[Any, Any] = {}  # prebuilt statements, compiled for this database (a handful)
+        # The hot reads (a token, a frame's flags, a job's frame) are single statements or need no snapshot of
+        # their own: on PostgreSQL they run outside a transaction, saving its BEGIN and ROLLBACK round trips
+        # (its default isolation, read committed, gives each statement its own snapshot anyway).
+        self._reads = self.engine if self.is_sqlite else self.engine.execution_options(isolation_level="AUTOCOMMIT")
         self._read = sessionmaker(self.engine, expire_on_commit=False)
         self._write = sessionmaker(self.engine.execution_options(wcv_write=True), expire_on_commit=False)
         if migrate:
@@ -156,7 +162,7 @@ class StoreCore:
     def _read_connection(self) -> Iterator[Connection]:
         """A plain connection for one prebuilt read on a hot path: no ORM session to set up and tear down."""
         try:
-            with self.engine.connect() as conn:
+            with self._reads.connect() as conn:
                 yield conn
         except OperationalError as e:
             raise Unavailable(f"the QA database cannot be read: {e.orig}") from e
@@ -169,16 +175,29 @@ class StoreCore:
         if compiled is None:
             compiled = self._compiled[statement] = statement.compile(dialect=self.engine.dialect)
         args: Any = [params[name] for name in compiled.positiontup or ()] if compiled.positional else params
+        dbapi = self.engine.dialect.loaded_dbapi
         try:
             conn = self.engine.raw_connection()
+            driver: Any = conn.driver_connection
             try:
+                if not self.is_sqlite:
+                    driver.autocommit = True  # one statement: no BEGIN and ROLLBACK around it
                 cur = conn.cursor()
                 cur.execute(str(compiled), args)
                 row = cur.fetchone()
                 cur.close()
+            except dbapi.Error as e:
+                if self.engine.dialect.is_disconnect(e, driver, None):
+                    # What SQLAlchemy does on its own paths, here by hand (this one is the driver's): the
+                    # database went away, so every pooled connection is dropped, not only this one.
+                    conn.invalidate(e)
+                    self.engine.dispose()
+                raise
             finally:
-                conn.close()  # back to the pool, which ends what the driver began (PostgreSQL)
-        except (OperationalError, self.engine.dialect.loaded_dbapi.OperationalError) as e:
+                if not self.is_sqlite and not driver.closed:
+                    driver.autocommit = False  # as the pool's other users expect it
+                conn.close()  # back to the pool
+        except (OperationalError, dbapi.OperationalError) as e:
             raise Unavailable(f"the QA database cannot be read: {getattr(e, 'orig', e)}") from e
         return tuple(row) if row is not None else None
 
@@ -205,7 +224,7 @@ class StoreCore:
                 if shutil.disk_usage(self.path.parent).free < 16 * 2**20:
                     return f"the disk holding {self.path} is full"
             else:
-                with self.engine.connect() as conn:
+                with self._reads.connect() as conn:
                     conn.execute(text("SELECT 1"))
         except Unavailable as e:
             return str(e)
@@ -232,6 +251,29 @@ def _read_only(path: Path, mode: int | None = None) -> bool:
     if mode is None:
         mode = path.stat().st_mode
     return not mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)
+
+
+# A pooled connection unused for longer than this is checked before it is handed out (a round trip), in
+# case the database restarted meanwhile; one in steady use is not: under a team's load the check was a
+# third of a token lookup's round trips. A connection broken within the window fails its request (503)
+# and makes the pool drop every connection it held then, so the next request gets a new one.
+IDLE_BEFORE_PING_S = 2.0
+
+
+def _ping_when_idle(engine: Engine) -> None:
+    @event.listens_for(engine, "checkin")
+    def _checkin(dbapi_conn: Any, record: Any) -> None:
+        record.info["wcv_idle_since"] = time.monotonic()
+
+    @event.listens_for(engine, "checkout")
+    def _checkout(dbapi_conn: Any, record: Any, proxy: Any) -> None:
+        since = record.info.get("wcv_idle_since")
+        if since is None or time.monotonic() - since <= IDLE_BEFORE_PING_S:
+            return
+        try:
+            engine.dialect.do_ping(dbapi_conn)
+        except Exception as e:  # any failure: the pool retries with a new connection
+            raise DisconnectionError(f"the pooled connection is broken: {e}") from e
 
 
 def _sqlite_setup(engine: Engine) -> None:
