@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import json
 import os
 import random
@@ -321,6 +322,8 @@ def main() -> None:
             rng = random.Random(args.seed)
             day_opens = [0.0 if args.lockstep else rng.random() for _ in names]
             day_opens = [t - min(day_opens) for t in day_opens]
+            gc.collect()  # the load generator's own start-up heap out of its full collections, which would
+            gc.freeze()  # otherwise pause all 50 annotators' clocks at once
             with Server(root, url, extra=["--no-3d"]) as server:
                 if args.workload in ("day", "both"):
                     run_workload("(a) a team's day", server, tokens, jobs, frames, args.seconds, 1.0, store, day_opens)

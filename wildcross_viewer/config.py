@@ -136,6 +136,13 @@ class Settings(BaseSettings):
 
     # Limits.
     max_body_bytes: int = Field(64 * 2**10, ge=1024, description="largest request body accepted")
+    request_threads: int = Field(
+        6,
+        ge=1,
+        le=256,
+        description="threads for the quick requests' database calls and file reads (a few overlap their waits; "
+        "dozens only take the interpreter from each other)",
+    )
     work_threads: int = Field(
         0,
         ge=0,

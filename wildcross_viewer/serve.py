@@ -7,6 +7,7 @@ The command line's ``serve`` and the tests build it the same way, here.
 from __future__ import annotations
 
 import asyncio
+import gc
 from collections.abc import MutableMapping
 from typing import Any
 
@@ -78,3 +79,12 @@ def warm_routes(app: FastAPI) -> None:
         pass
 
     asyncio.run(app.router(scope, receive, send))
+
+
+def settle_heap() -> None:
+    """Keep what start-up made out of the garbage collector's full passes: the dataset's index, the routes'
+    schemas and the libraries live as long as the server. Otherwise the first full pass, set off by the
+    first burst of requests, walked all of it while every request waited (0.16–0.3 s for 50 at once), and
+    every later full pass again."""
+    gc.collect()
+    gc.freeze()

@@ -212,3 +212,22 @@ def test_the_first_visitor_waits_for_no_route_building(sample_root, tmp_path, mo
 
     assert first_requests(warm=False) > 0, "FastAPI builds nothing on the first request: the warm-up is moot"
     assert first_requests(warm=True) == 0, "schemas made while answering the first requests"
+
+
+def test_what_start_up_made_is_kept_out_of_the_collector_s_full_passes(sample_root, tmp_path):
+    """``serve`` freezes its start-up heap: a full garbage collection, which the first burst of requests
+    would otherwise set off, no longer walks the dataset's index, the schemas and the libraries (the 50
+    first requests of a team waited 0.16–0.3 s for it)."""
+    import gc
+
+    from wildcross_viewer.serve import settle_heap, warm_routes
+
+    app = build_app(Settings(root=sample_root, db=f"sqlite:///{tmp_path / 'qa.sqlite3'}"), with_3d=False)
+    warm_routes(app)
+    walked = len(gc.get_objects())  # what a full pass walks now
+    try:
+        settle_heap()
+        assert gc.get_freeze_count() > walked // 2
+        assert len(gc.get_objects()) < walked // 20, "a full pass still walks what start-up made"
+    finally:
+        gc.unfreeze()

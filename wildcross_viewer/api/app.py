@@ -11,6 +11,8 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import TYPE_CHECKING
 
+import anyio
+import anyio.to_thread
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
@@ -26,7 +28,7 @@ from ..lru import ByteLRU
 from ..qa import Conflict, Forbidden, Invalid, NotFound, QAError, QAStore, Unavailable
 from ..render.images import depth_palette
 from . import schemas, viser_proxy
-from .deps import Context, MaybeActor
+from .deps import TOKEN_THREADS, Context, MaybeActor
 from .flagging import Flagging
 from .guards import BodyLimit, HostGuard, SecurityHeaders
 from .routes import docs, qa, qa_jobs, runs, sequences, thumbs, triage, vocabulary
@@ -156,6 +158,11 @@ def create_app(
 
 @asynccontextmanager
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
+    # The quick requests' thread pool (a token's lookup, the store's calls): AnyIO's default of 40 threads,
+    # all wanting one interpreter lock, spent a third more CPU per request under 50 annotators than a
+    # handful, and every request waited longer (the limiter is the event loop's, so it is set here).
+    anyio.to_thread.current_default_thread_limiter().total_tokens = app.state.ctx.settings.request_threads
+    app.state.token_threads = anyio.CapacityLimiter(TOKEN_THREADS)
     access = logging.getLogger("uvicorn.access")  # configured by uvicorn by now
     redact = viser_proxy.RedactPairingCodes()
     access.addFilter(redact)

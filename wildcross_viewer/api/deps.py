@@ -7,6 +7,8 @@ from collections.abc import Callable, Coroutine
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any
 
+import anyio
+import anyio.to_thread
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from starlette.concurrency import run_in_threadpool
@@ -62,17 +64,27 @@ READ_COOKIE = "wcv-read"
 READ_METHODS = ("GET", "HEAD")
 
 
+# Threads of their own for a token's lookup (a fraction of a millisecond), which nearly every request makes:
+# it never queues behind the store's slower calls in the request threads, so a cached image or the frame
+# list, answered on the event loop once the token is known, waits for no write.
+TOKEN_THREADS = 2
+
+
+async def _authenticate(request: Request, ctx: Context, token: str) -> Actor | None:
+    # Off the event loop: each database call lets go of the interpreter lock, and under load the loop then
+    # waited for the busy request threads to hand it back, on every request with a token.
+    limiter: anyio.CapacityLimiter | None = getattr(request.app.state, "token_threads", None)
+    return await anyio.to_thread.run_sync(ctx.store.authenticate, token, limiter=limiter)
+
+
 async def _optional_actor(
     creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)], ctx: ContextDep, request: Request
 ) -> Actor | None:
     if creds is None:
         cookie = request.cookies.get(READ_COOKIE) if request.method in READ_METHODS else None
         # A revoked or unknown cookie reads as nobody: where reads are open the page reads on.
-        return await run_in_threadpool(ctx.store.authenticate, cookie) if cookie else None
-    # In the request threads, not on the event loop: each database call lets go of the interpreter lock,
-    # and under load the loop then waited for the busy request threads to hand it back, on every request
-    # with a token (an image from the cache too).
-    actor = await run_in_threadpool(ctx.store.authenticate, creds.credentials)
+        return await _authenticate(request, ctx, cookie) if cookie else None
+    actor = await _authenticate(request, ctx, creds.credentials)
     if actor is None:
         raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
     return actor

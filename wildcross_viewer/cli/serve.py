@@ -100,7 +100,7 @@ def _serve(settings: Settings, sock: socket.socket, *, with_3d: bool, log_level:
 
     from ..config import MAX_BROWSER_MESSAGE, is_loopback
     from ..index import describe_index
-    from ..serve import build_app, stop, warm_routes
+    from ..serve import build_app, settle_heap, stop, warm_routes
     from ._common import open_root, open_store
 
     dataset = open_root(str(settings.dataset_root), follow_symlinks=settings.follow_symlinks, settings=settings)
@@ -120,6 +120,7 @@ def _serve(settings: Settings, sock: socket.socket, *, with_3d: bool, log_level:
         shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
         print(f"runs:     {settings.runs} (the failure browser at /eval)")
         print("\n".join(describe_index(dataset)))  # from the index, or what to run to have one
+        settle_heap()  # last: what start-up made, the admin's first token included
         print(f"open http://{shown}:{bound}/", flush=True)
         # Expensive work and the request threads hold the interpreter lock between their calls out of Python,
         # and the event loop waits for it after each of its own (every socket read and write): handing it over
