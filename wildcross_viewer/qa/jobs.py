@@ -20,6 +20,7 @@ from typing import Any
 
 from sqlalchemy import and_, bindparam, func, or_, select, update
 from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.engine import Connection
 from sqlalchemy.orm import Session
 
 from .core import Actor, Conflict, Forbidden, Invalid, NotFound, StoreCore
@@ -304,7 +305,9 @@ class JobsPart(StoreCore):
             s.flush()
             return self._job_records(s, [job], now)[0]
 
-    def _my_slot(self, s: Session, actor: Actor | None, job_id: int, now: datetime) -> tuple[int, Any | None]:
+    def _my_slot(
+        self, s: Session | Connection, actor: Actor | None, job_id: int, now: datetime
+    ) -> tuple[int, Any | None]:
         """The job's frame count and the live slot ``actor`` holds in it (id, seat), if any; NotFound when
         there is no such job. One query: this is asked on every frame a person works."""
         rows = s.execute(_MY_SLOTS, {"job": job_id, "who": actor.id if actor is not None else None}).all()
@@ -316,7 +319,7 @@ class JobsPart(StoreCore):
     def job_frames(self, actor: Actor | None, job_id: int, *, offset: int = 0, limit: int = 1000) -> JobFramePage:
         """The job's frames in order, with what the copy ``actor`` holds says of each."""
         now = utcnow()
-        with self._tx() as s:
+        with self._read_connection() as s:  # every page a person opens asks it: no transaction of its own
             total, mine = self._my_slot(s, actor, job_id, now)
             verdicts = _verdicts(s.execute(_LIVE_OF_SLOT_ROWS, {"slot": mine.id})).get(mine.id, {}) if mine else {}
             rows = s.execute(_JOB_FRAMES_PAGE, {"job": job_id, "offset": offset, "limit": limit})
