@@ -57,6 +57,7 @@ except ImportError:
 PANELS = ("rgb", "depth?style=color", "depth?style=overlay", "normals?style=color")
 FLAG_EVERY_S = 10.0
 TIMEOUT_S = 60.0
+GOAL_S = 0.150  # every request kind's p95 a day
 
 
 class NoAnswer(Exception):
@@ -142,6 +143,8 @@ class Tally:
         self.statuses: dict[str, dict[int, int]] = defaultdict(lambda: defaultdict(int))  # errors by status
         self.flags: list[str] = []  # acknowledged
         self.marks: set[tuple[int, str, int]] = set()
+        self.t0 = time.perf_counter()
+        self.slow_by_second: dict[int, int] = defaultdict(int)  # answers over the goal, by the second they were asked
 
     async def timed(self, kind: str, call) -> Answer | None:
         t = time.perf_counter()
@@ -151,7 +154,10 @@ class Tally:
             self.errors[kind] += 1
             self.statuses[kind][0] += 1  # no answer
             return None
-        self.times[kind].append(time.perf_counter() - t)
+        took = time.perf_counter() - t
+        self.times[kind].append(took)
+        if took > GOAL_S:
+            self.slow_by_second[int(t - self.t0)] += 1
         if r.status_code >= 400 and not (kind == "flag" and r.status_code == 409):  # 409: a duplicate, refused
             self.errors[kind] += 1
             self.statuses[kind][r.status_code] += 1
@@ -242,6 +248,7 @@ def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict],
                                for t, j, at in zip(tokens, jobs, opens, strict=True)))  # fmt: skip
 
     pid = server.proc.pid
+    tally.t0 = time.perf_counter()
     started, client_cpu, server_cpu, server_wait = (
         time.perf_counter(),
         cpu_seconds(),
@@ -262,6 +269,13 @@ def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict],
         by = ", ".join(f"{code or 'none'}: {n}" for code, n in sorted(tally.statuses[kind].items()))
         print(f"{kind:<12} {len(ms):>7} {pct(ms, 50):>8.1f} {pct(ms, 95):>8.1f} {tally.errors[kind]:>7}  {by}")
     print(f"throughput {total / wall:.0f} requests/s; errors {sum(tally.errors.values())}")
+    # Whether the slow answers came at the start (the pages opening, images made) or in a stall later.
+    worst = sorted(tally.slow_by_second.items(), key=lambda kv: -kv[1])[:8]
+    slow = sum(tally.slow_by_second.values())
+    print(
+        f"answers over {GOAL_S * 1000:.0f} ms: {slow} ({100 * slow / max(1, total):.1f} %); most in second "
+        + (", ".join(f"{sec}: {n}" for sec, n in sorted(worst)) or "none")
+    )
     # What bounds it on a shared machine: the load generator shares the cores with the server.
     print(f"CPU over {wall:.0f} s: server {server_cpu:.1f} s ({100 * server_cpu / wall:.0f} % of a core; its threads "
           f"ready to run waited {server_wait:.1f} s for a core), load generator {client_cpu:.1f} s "
