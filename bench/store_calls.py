@@ -78,7 +78,7 @@ def main() -> None:
     with sa.create_engine(args.db).begin() as conn:
         conn.execute(sa.text(f"CREATE SCHEMA {schema}"))
     try:
-        run(f"{args.db}?options=-csearch_path%3D{schema}", args.calls)
+        run(f"{args.db}{'&' if '?' in args.db else '?'}options=-csearch_path%3D{schema}", args.calls)
     finally:
         with sa.create_engine(args.db).begin() as conn:
             conn.execute(sa.text(f"DROP SCHEMA {schema} CASCADE"))

@@ -156,7 +156,7 @@ class Tally:
             return None
         took = time.perf_counter() - t
         self.times[kind].append(took)
-        if took > GOAL_S:
+        if took > GOAL_S and kind != "health":  # health's own goal is 50 ms
             self.slow_by_second[int(t - self.t0)] += 1
         if r.status_code >= 400 and not (kind == "flag" and r.status_code == 409):  # 409: a duplicate, refused
             self.errors[kind] += 1
@@ -165,20 +165,20 @@ class Tally:
 
 
 async def annotator(url: str, token: str, job: dict, frames: list[dict], tally: Tally, until: float, pause: float,
-                    opens_at: float) -> None:  # fmt: skip
+                    opens_at: float, flag_phase: float) -> None:  # fmt: skip
     c = Client(url, {"Authorization": f"Bearer {token}"})
     try:
         await asyncio.sleep(opens_at)  # when this person opens the page, after the first of them
-        await work(c, job, frames, tally, until, pause, token)
+        await work(c, job, frames, tally, until, pause, flag_phase)
     finally:
         await c.close()
 
 
-async def work(c: Client, job: dict, frames: list[dict], tally: Tally, until: float, pause: float, token: str):
+async def work(c: Client, job: dict, frames: list[dict], tally: Tally, until: float, pause: float, flag_phase: float):
     seq = frames[0]["sequence"]
     await tally.timed("list frames", c.get(f"/api/sequences/{seq}/frames?offset=0&limit=10000"))
     await tally.timed("job frames", c.get(f"/api/jobs/{job['id']}/frames?limit=10000"))
-    k, next_flag = 0, time.monotonic() + FLAG_EVERY_S * (hash(token) % 100) / 100
+    k, next_flag = 0, time.monotonic() + FLAG_EVERY_S * flag_phase
     while time.monotonic() < until:
         f = frames[k % len(frames)]
         base = f"/api/sequences/{f['sequence']}/frames/{f['frame']}"
@@ -238,14 +238,15 @@ def waiting_seconds(pid: int) -> float:
 
 
 def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict], frames: dict[int, list[dict]],
-                 seconds: float, pause: float, store: QAStore, opens: list[float]) -> None:  # fmt: skip
+                 seconds: float, pause: float, store: QAStore, opens: list[float],
+                 flag_phases: list[float]) -> None:  # fmt: skip
     tally = Tally()
     until = time.monotonic() + seconds
 
     async def main() -> None:
         await asyncio.gather(monitor(server.url, tally, until),
-                             *(annotator(server.url, t, j, frames[j["id"]], tally, until, pause, at)
-                               for t, j, at in zip(tokens, jobs, opens, strict=True)))  # fmt: skip
+                             *(annotator(server.url, t, j, frames[j["id"]], tally, until, pause, at, phase)
+                               for t, j, at, phase in zip(tokens, jobs, opens, flag_phases, strict=True)))  # fmt: skip
 
     pid = server.proc.pid
     tally.t0 = time.perf_counter()
@@ -273,7 +274,7 @@ def run_workload(name: str, server: Server, tokens: list[str], jobs: list[dict],
     worst = sorted(tally.slow_by_second.items(), key=lambda kv: -kv[1])[:8]
     slow = sum(tally.slow_by_second.values())
     print(
-        f"answers over {GOAL_S * 1000:.0f} ms: {slow} ({100 * slow / max(1, total):.1f} %); most in second "
+        f"answers over {GOAL_S * 1000:.0f} ms: {slow} ({100 * slow / max(1, total):.1f} %); the 8 seconds with most "
         + (", ".join(f"{sec}: {n}" for sec, n in sorted(worst)) or "none")
     )
     # What bounds it on a shared machine: the load generator shares the cores with the server.
@@ -315,7 +316,7 @@ def main() -> None:
             schema = f"wcv_bench_{uuid.uuid4().hex[:10]}"
             with sa.create_engine(args.db).begin() as conn:
                 conn.execute(sa.text(f"CREATE SCHEMA {schema}"))
-            url = f"{args.db}?options=-csearch_path%3D{schema}"
+            url = f"{args.db}{'&' if '?' in args.db else '?'}options=-csearch_path%3D{schema}"
         try:
             root = bundled_sample()
             ds = open_dataset(root)
@@ -336,15 +337,16 @@ def main() -> None:
             rng = random.Random(args.seed)
             day_opens = [0.0 if args.lockstep else rng.random() for _ in names]
             day_opens = [t - min(day_opens) for t in day_opens]
+            flag_phases = [rng.random() for _ in names]  # where in its 10 s each one's first flag falls
             gc.collect()  # the load generator's own start-up heap out of its full collections, which would
             gc.freeze()  # otherwise pause all 50 annotators' clocks at once
             with Server(root, url, extra=["--no-3d"]) as server:
                 if args.workload in ("day", "both"):
-                    run_workload("(a) a team's day", server, tokens, jobs, frames, args.seconds, 1.0, store, day_opens)
+                    run_workload("(a) a team's day", server, tokens, jobs, frames, args.seconds, 1.0, store,
+                                 day_opens, flag_phases)  # fmt: skip
                 if args.workload in ("flat", "both"):
-                    run_workload(
-                        "(b) no pauses", server, tokens, jobs, frames, args.seconds, 0.0, store, [0.0] * len(names)
-                    )
+                    run_workload("(b) no pauses", server, tokens, jobs, frames, args.seconds, 0.0, store,
+                                 [0.0] * len(names), flag_phases)  # fmt: skip
             store.close()
         finally:
             if schema is not None:

@@ -6,6 +6,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
+import pytest
 
 from tests.utils.server import Server
 
@@ -15,6 +16,7 @@ def _threads(pid: int) -> int:
     return len(list(Path(f"/proc/{pid}/task").iterdir()))
 
 
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="counts a process's threads in /proc (Linux)")
 def test_a_burst_of_requests_waits_for_the_configured_request_threads(sample_root, tmp_path):
     env = {"WILDCROSS_REQUEST_THREADS": "3"}
     with Server(sample_root, f"sqlite:///{tmp_path / 'qa.sqlite3'}", extra=["--no-3d"], env=env) as server:

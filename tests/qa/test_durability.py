@@ -84,7 +84,10 @@ def _cut_connections(url: str, app: str) -> int:
     engine = sa.create_engine(url.split("?")[0])
     with engine.begin() as conn:
         ended = conn.execute(
-            sa.text("SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity WHERE application_name = :app"),
+            sa.text(
+                "SELECT count(*) FILTER (WHERE pg_terminate_backend(pid)) FROM pg_stat_activity "
+                "WHERE application_name = :app"
+            ),
             {"app": app},
         ).scalar_one()
     engine.dispose()

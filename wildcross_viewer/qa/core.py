@@ -24,7 +24,7 @@ from alembic import command
 from alembic.config import Config
 from sqlalchemy import create_engine, event, select, text
 from sqlalchemy.engine import Connection, Engine
-from sqlalchemy.exc import DisconnectionError, OperationalError
+from sqlalchemy.exc import InvalidatePoolError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from .models import ROLES, Base, Reason
@@ -113,8 +113,8 @@ class StoreCore:
             self.engine: Engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False})
             _sqlite_setup(self.engine)
         else:
-            # Room for every thread of a server that may hold a connection at once (its 40 request threads, its
-            # pools, the event loop's token lookups): none waits for one behind the others.
+            # Room for every thread of a server that may hold a connection at once (its request and token
+            # threads, its work pools, and more if WILDCROSS_REQUEST_THREADS is raised): none waits for one.
             self.engine = create_engine(url, pool_size=20, max_overflow=30)
             _ping_when_idle(self.engine)
         self._write_lock = threading.Lock()
@@ -188,15 +188,17 @@ class StoreCore:
                 cur.close()
             except dbapi.Error as e:
                 if self.engine.dialect.is_disconnect(e, driver, None):
-                    # What SQLAlchemy does on its own paths, here by hand (this one is the driver's): the
-                    # database went away, so every pooled connection is dropped, not only this one.
-                    conn.invalidate(e)
-                    self.engine.dispose()
+                    # What SQLAlchemy's own Connection does on a disconnect, here by hand (this call is the
+                    # driver's): this connection is dropped, and every one made before it is replaced when
+                    # next checked out, without closing connections made since.
+                    self.engine.pool._invalidate(conn, e)
                 raise
             finally:
-                if not self.is_sqlite and not driver.closed:
-                    driver.autocommit = False  # as the pool's other users expect it
-                conn.close()  # back to the pool
+                try:
+                    if not self.is_sqlite and not driver.closed:
+                        driver.autocommit = False  # as the pool's other users expect it
+                finally:
+                    conn.close()  # back to the pool
         except (OperationalError, dbapi.OperationalError) as e:
             raise Unavailable(f"the QA database cannot be read: {getattr(e, 'orig', e)}") from e
         return tuple(row) if row is not None else None
@@ -254,8 +256,8 @@ def _read_only(path: Path, mode: int | None = None) -> bool:
 
 
 # A pooled connection unused for longer than this is checked before it is handed out (a round trip), in
-# case the database restarted meanwhile; one in steady use is not: under a team's load the check was a
-# third of a token lookup's round trips. A connection broken within the window fails its request (503)
+# case the database restarted meanwhile; one in steady use is not: the check was one of a token lookup's
+# four round trips. A connection broken within the window fails its request (503)
 # and makes the pool drop every connection it held then, so the next request gets a new one.
 IDLE_BEFORE_PING_S = 2.0
 
@@ -272,8 +274,8 @@ def _ping_when_idle(engine: Engine) -> None:
             return
         try:
             engine.dialect.do_ping(dbapi_conn)
-        except Exception as e:  # any failure: the pool retries with a new connection
-            raise DisconnectionError(f"the pooled connection is broken: {e}") from e
+        except Exception as e:  # any failure: the database went away (a restart): every older connection too
+            raise InvalidatePoolError(f"the pooled connection is broken: {e}") from e
 
 
 def _sqlite_setup(engine: Engine) -> None:
