@@ -14,15 +14,14 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import tempfile
 import time
 import uuid
 from collections.abc import Callable
 from pathlib import Path
 
-import sqlalchemy as sa
-
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from _stores import fresh_store_url
+
 from wildcross_viewer.qa import FlagInput, QAStore
 
 
@@ -70,18 +69,8 @@ def main() -> None:
     ap.add_argument("--db", default="sqlite", help="sqlite (a fresh file) or a postgresql+psycopg:// URL")
     ap.add_argument("--calls", type=int, default=400)
     args = ap.parse_args()
-    if args.db == "sqlite":
-        with tempfile.TemporaryDirectory() as tmp:
-            run(f"sqlite:///{Path(tmp) / 'qa.sqlite3'}", args.calls)
-        return
-    schema = f"wcv_bench_{uuid.uuid4().hex[:10]}"
-    with sa.create_engine(args.db).begin() as conn:
-        conn.execute(sa.text(f"CREATE SCHEMA {schema}"))
-    try:
-        run(f"{args.db}{'&' if '?' in args.db else '?'}options=-csearch_path%3D{schema}", args.calls)
-    finally:
-        with sa.create_engine(args.db).begin() as conn:
-            conn.execute(sa.text(f"DROP SCHEMA {schema} CASCADE"))
+    with fresh_store_url(args.db) as url:
+        run(url, args.calls)
 
 
 if __name__ == "__main__":

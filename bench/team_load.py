@@ -35,7 +35,6 @@ import os
 import random
 import statistics
 import sys
-import tempfile
 import time
 import uuid
 from collections import defaultdict
@@ -44,6 +43,8 @@ from pathlib import Path
 import sqlalchemy as sa
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the tests' server helper
+from _stores import fresh_store_url
+
 from tests.utils.server import Server
 from wildcross_viewer.config import bundled_sample
 from wildcross_viewer.dataset import open_dataset
@@ -308,50 +309,37 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="the day's moments of opening the page, spread over a second")
     args = ap.parse_args()
 
-    schema = None
-    with tempfile.TemporaryDirectory() as tmp:
-        if args.db == "sqlite":
-            url = f"sqlite:///{Path(tmp) / 'qa.sqlite3'}"
-        else:
-            schema = f"wcv_bench_{uuid.uuid4().hex[:10]}"
-            with sa.create_engine(args.db).begin() as conn:
-                conn.execute(sa.text(f"CREATE SCHEMA {schema}"))
-            url = f"{args.db}{'&' if '?' in args.db else '?'}options=-csearch_path%3D{schema}"
-        try:
-            root = bundled_sample()
-            ds = open_dataset(root)
-            store = QAStore(url)
-            rev = store.authenticate(store.add_annotator("lead", "reviewer")[1])
-            names = [f"a{k:02d}" for k in range(args.annotators)]
-            tokens = [store.add_annotator(n, "annotator")[1] for n in names]
-            seqs = list(ds.sequences.values())
-            jobs, frames = [], {}
-            for k, name in enumerate(names):
-                seq = seqs[k % len(seqs)]
-                start = (k * 7) % max(1, len(seq.frames) - args.frames_per_job)
-                picked = [(seq.name, f.index, f.stamp) for f in seq.frames[start : start + args.frames_per_job]]
-                job = store.create_job(rev, name=f"bench {k}", kind="range", spec={}, frames=picked,
-                                       assignees=[name], lease_s=3600)  # fmt: skip
-                jobs.append(job.model_dump())
-                frames[job.id] = [{"sequence": s, "frame": i} for s, i, _ in picked]
-            rng = random.Random(args.seed)
-            day_opens = [0.0 if args.lockstep else rng.random() for _ in names]
-            day_opens = [t - min(day_opens) for t in day_opens]
-            flag_phases = [rng.random() for _ in names]  # where in its 10 s each one's first flag falls
-            gc.collect()  # the load generator's own start-up heap out of its full collections, which would
-            gc.freeze()  # otherwise pause all 50 annotators' clocks at once
-            with Server(root, url, extra=["--no-3d"]) as server:
-                if args.workload in ("day", "both"):
-                    run_workload("(a) a team's day", server, tokens, jobs, frames, args.seconds, 1.0, store,
-                                 day_opens, flag_phases)  # fmt: skip
-                if args.workload in ("flat", "both"):
-                    run_workload("(b) no pauses", server, tokens, jobs, frames, args.seconds, 0.0, store,
-                                 [0.0] * len(names), flag_phases)  # fmt: skip
-            store.close()
-        finally:
-            if schema is not None:
-                with sa.create_engine(args.db).begin() as conn:
-                    conn.execute(sa.text(f"DROP SCHEMA {schema} CASCADE"))
+    with fresh_store_url(args.db) as url:
+        root = bundled_sample()
+        ds = open_dataset(root)
+        store = QAStore(url)
+        rev = store.authenticate(store.add_annotator("lead", "reviewer")[1])
+        names = [f"a{k:02d}" for k in range(args.annotators)]
+        tokens = [store.add_annotator(n, "annotator")[1] for n in names]
+        seqs = list(ds.sequences.values())
+        jobs, frames = [], {}
+        for k, name in enumerate(names):
+            seq = seqs[k % len(seqs)]
+            start = (k * 7) % max(1, len(seq.frames) - args.frames_per_job)
+            picked = [(seq.name, f.index, f.stamp) for f in seq.frames[start : start + args.frames_per_job]]
+            job = store.create_job(rev, name=f"bench {k}", kind="range", spec={}, frames=picked,
+                                   assignees=[name], lease_s=3600)  # fmt: skip
+            jobs.append(job.model_dump())
+            frames[job.id] = [{"sequence": s, "frame": i} for s, i, _ in picked]
+        rng = random.Random(args.seed)
+        day_opens = [0.0 if args.lockstep else rng.random() for _ in names]
+        day_opens = [t - min(day_opens) for t in day_opens]
+        flag_phases = [rng.random() for _ in names]  # where in its 10 s each one's first flag falls
+        gc.collect()  # the load generator's own start-up heap out of its full collections, which would
+        gc.freeze()  # otherwise pause all 50 annotators' clocks at once
+        with Server(root, url, extra=["--no-3d"]) as server:
+            if args.workload in ("day", "both"):
+                run_workload("(a) a team's day", server, tokens, jobs, frames, args.seconds, 1.0, store,
+                             day_opens, flag_phases)  # fmt: skip
+            if args.workload in ("flat", "both"):
+                run_workload("(b) no pauses", server, tokens, jobs, frames, args.seconds, 0.0, store,
+                             [0.0] * len(names), flag_phases)  # fmt: skip
+        store.close()
 
 
 if __name__ == "__main__":
